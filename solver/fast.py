@@ -20,6 +20,20 @@ A section's profile is taken relative to the chord between its end values (a uni
 settlement or a constant grade excites nothing) and zero-padded so the response dies out before
 the FFT wraps. Where the linear model cannot hold (wheel unloading near 1: contact loss) the
 result says so in ``contact_loss`` instead of guessing.
+
+Judged range: the output histories are the irfft of the kept band on a coarser grid, n_out
+samples over the FFT period of n input samples, so output sample j has the front wheelset at
+X_j = j dx n / n_out past the first profile sample. ``evaluate(..., judge_from_m, judge_to_m)``
+takes the peaks over the samples with X_j in that range only (an evaluation window: a lead-in
+that brings the car into its dynamic state, then the section judged);
+:func:`solver.simulate.simulate_arrays` judges the full solver's run the same way.
+
+Runs (:meth:`FastEvaluator.evaluate_runs`): adjacent sections at one speed in ONE window (the
+car crosses the stretch in one pass), judged over one range per section. Runs with equal
+(speed, n_x) share one rfft / irfft; each run has :meth:`FastEvaluator.evaluate`'s FFT length
+for its own n_x and speed, and :func:`_reduce_peaks_ranges` reduces all ranges of a batch with
+the arithmetic of :func:`_reduce_peaks`, so a run with one range is exactly an ``evaluate``
+row. Every new (speed, n_x) pair computes its response once (tens to hundreds of ms; cached).
 """
 
 from __future__ import annotations
@@ -31,7 +45,7 @@ import numpy as np
 import scipy.fft as sfft
 
 from . import indices as ix
-from .config import jit_fast
+from .config import jit, jit_fast
 from .model import CoupledModel, build_model
 from .params import ModelParams
 from .track import shape_functions
@@ -181,34 +195,51 @@ def _apply_response(H, U, a, b, f0, f1, Y):
 
 
 @jit_fast
-def _reduce_peaks(y, P0, Q0, n_wheel, acc_f, acc_c, unload, qp, min_load):
-    """Peaks of the output histories y (ns, 2 + 2 n_wheel, n), each refined by a parabola
-    through the extreme sample and its neighbours (histories are sampled at ~2 f_max):
-    max |acc| of channels 0 and 1, max -dP/P0 over the wheels, max |Q|/max(P, min_load)."""
-    ns, _, n = y.shape
-    for s in range(ns):
-        acc_f[s] = _peak_of(y, s, 0, 0.0, 1.0, True)
-        acc_c[s] = _peak_of(y, s, 1, 0.0, 1.0, True)
-        best_u = -1e300
-        best_q = 0.0
-        for w in range(n_wheel):
-            u = _peak_of(y, s, 2 + w, 0.0, -1.0 / P0[w], False)
-            if u > best_u:
-                best_u = u
-            i_best = 0
-            v_best = -1.0
-            for j in range(n):
-                v = _qp(y, s, w, n_wheel, j, P0, Q0, min_load)
-                if v > v_best:
-                    v_best = v
-                    i_best = j
-            if 0 < i_best < n - 1:
-                v_best = _vertex(_qp(y, s, w, n_wheel, i_best - 1, P0, Q0, min_load), v_best,
-                                 _qp(y, s, w, n_wheel, i_best + 1, P0, Q0, min_load))
-            if v_best > best_q:
-                best_q = v_best
-        unload[s] = best_u
-        qp[s] = best_q
+def _reduce_one(y, s, j0, j1, P0, Q0, n_wheel, min_load):
+    """(max |acc front|, max |acc centre|, max -dP/P0, max |Q|/max(P, min_load)) of row s of
+    y (ns, 2 + 2 n_wheel, n) over the samples j0 <= j < j1, each refined by a parabola
+    through the extreme sample and its neighbours when it lies inside the range (histories
+    are sampled at ~2 f_max)."""
+    acc_f = _peak_of(y, s, 0, 0.0, 1.0, True, j0, j1)
+    acc_c = _peak_of(y, s, 1, 0.0, 1.0, True, j0, j1)
+    best_u = -1e300
+    best_q = 0.0
+    for w in range(n_wheel):
+        u = _peak_of(y, s, 2 + w, 0.0, -1.0 / P0[w], False, j0, j1)
+        if u > best_u:
+            best_u = u
+        i_best = j0
+        v_best = -1.0
+        for j in range(j0, j1):
+            v = _qp(y, s, w, n_wheel, j, P0, Q0, min_load)
+            if v > v_best:
+                v_best = v
+                i_best = j
+        if j0 < i_best < j1 - 1:
+            v_best = _vertex(_qp(y, s, w, n_wheel, i_best - 1, P0, Q0, min_load), v_best,
+                             _qp(y, s, w, n_wheel, i_best + 1, P0, Q0, min_load))
+        if v_best > best_q:
+            best_q = v_best
+    return acc_f, acc_c, best_u, best_q
+
+
+@jit_fast
+def _reduce_peaks(y, P0, Q0, n_wheel, j0, j1, acc_f, acc_c, unload, qp, min_load):
+    """Peaks (:func:`_reduce_one`) of every row of y over the samples j0 <= j < j1."""
+    for s in range(y.shape[0]):
+        acc_f[s], acc_c[s], unload[s], qp[s] = _reduce_one(y, s, j0, j1, P0, Q0, n_wheel, min_load)
+
+
+@jit_fast
+def _reduce_peaks_ranges(y, P0, Q0, n_wheel, rows, j0s, j1s, out, acc_f, acc_c, unload, qp,
+                         min_load):
+    """:func:`_reduce_peaks` for several judged ranges per row: range r is samples
+    j0s[r] <= j < j1s[r] of row rows[r] of y; its peaks go to entry out[r] of the
+    (preallocated) outputs."""
+    for r in range(rows.shape[0]):
+        o = out[r]
+        acc_f[o], acc_c[o], unload[o], qp[o] = _reduce_one(y, rows[r], j0s[r], j1s[r], P0, Q0,
+                                                           n_wheel, min_load)
 
 
 @jit_fast
@@ -230,19 +261,19 @@ def _vertex(y0, y1, y2):
 
 
 @jit_fast
-def _peak_of(y, s, ch, offset, scale, absolute):
-    """max_j of (offset + scale y[s, ch, j]) or of its absolute value, parabola-refined."""
-    n = y.shape[2]
-    i = 0
+def _peak_of(y, s, ch, offset, scale, absolute, j0, j1):
+    """max over j0 <= j < j1 of (offset + scale y[s, ch, j]) or of its absolute value,
+    parabola-refined when the extreme sample is inside the range."""
+    i = j0
     best = -1e300
-    for j in range(n):
+    for j in range(j0, j1):
         v = offset + scale * y[s, ch, j]
         if absolute:
             v = abs(v)
         if v > best:
             best = v
             i = j
-    if i == 0 or i == n - 1:
+    if i == j0 or i == j1 - 1:
         return best
     v0 = offset + scale * y[s, ch, i - 1]
     v2 = offset + scale * y[s, ch, i + 1]
@@ -250,6 +281,185 @@ def _peak_of(y, s, ch, offset, scale, absolute):
         v0 = abs(v0)
         v2 = abs(v2)
     return _vertex(v0, best, v2)
+
+
+def judged_range(judge_from_m: float | None, judge_to_m: float | None,
+                 length_m: float) -> tuple[float, float]:
+    """Checked judged range of front-wheelset distance past the first profile sample (m).
+
+    None = the profile's end (0 or ``length_m``); must be 0 <= judge_from_m < judge_to_m <=
+    length_m, where length_m = (n_x - 1) dx is the profile length.
+    """
+    lo = 0.0 if judge_from_m is None else check_range(
+        "judge_from_m", judge_from_m, 0.0, length_m, high_inclusive=False)
+    hi = length_m if judge_to_m is None else check_range(
+        "judge_to_m", judge_to_m, lo, length_m, low_inclusive=False)
+    return lo, hi
+
+
+def judged_samples(judge_from_m: float, judge_to_m: float, spacing_m: float,
+                   n: int) -> tuple[int, int]:
+    """(j0, j1): samples j0 <= j < j1 of a history sampled every ``spacing_m`` of
+    front-wheelset travel (sample j at X_j = j spacing_m) with X_j in [judge_from_m,
+    judge_to_m] (slack 1e-9 sample); at least one: the first at or after judge_from_m."""
+    eps = 1e-9
+    j0 = min(max(int(np.ceil(judge_from_m / spacing_m - eps)), 0), n - 1)
+    j1 = min(int(np.floor(judge_to_m / spacing_m + eps)) + 1, n)
+    return j0, max(j1, j0 + 1)
+
+
+@jit
+def _judged_sample_ranges(lo, hi, spacing, n, j0s, j1s):
+    """:func:`judged_samples` for every range [lo[r], hi[r]] (the same arithmetic; no
+    fastmath, so the sample indices equal the scalar function's)."""
+    eps = 1e-9
+    for r in range(lo.shape[0]):
+        j0 = min(max(int(np.ceil(lo[r] / spacing - eps)), 0), n - 1)
+        j1 = min(int(np.floor(hi[r] / spacing + eps)) + 1, n)
+        j0s[r] = j0
+        j1s[r] = max(j1, j0 + 1)
+
+
+@jit
+def _first_bad_range(ranges, lengths):
+    """Index of the first row [lo, hi] of ``ranges`` that is not a judged range of
+    :func:`judged_range` on lengths[row] (0 <= lo < lengths[row], lo < hi <= lengths[row];
+    NaN fails), or -1."""
+    for i in range(ranges.shape[0]):
+        lo = ranges[i, 0]
+        hi = ranges[i, 1]
+        L = lengths[i]
+        if not (lo >= 0.0 and lo < L and hi > lo and hi <= L):
+            return i
+    return -1
+
+
+@dataclass
+class CheckedRuns:
+    """Checked input of ``evaluate_runs`` (:func:`checked_runs`)."""
+
+    speeds_kmh: np.ndarray           # (n_runs,)
+    dx_m: float
+    profiles_m: list[np.ndarray]     # run r: (4, n_x_r) float64
+    ranges_m: np.ndarray             # (sum k_r, 2): the runs' judged ranges one after another
+    counts: list[int]                # k_r
+    offsets: np.ndarray              # (n_runs + 1,): run r's ranges: rows offsets[r]:offsets[r + 1]
+
+    def ranges_of(self, r: int) -> np.ndarray:
+        return self.ranges_m[self.offsets[r]:self.offsets[r + 1]]
+
+
+def checked_runs(speeds_kmh, dx_m: float, profiles_m, judge_ranges_m, *,
+                 min_length_m: float = 0.0,
+                 speed_range_kmh: tuple[float, float] = (5.0, 400.0),
+                 check_finite: bool = True) -> CheckedRuns:
+    """Check the input of ``evaluate_runs`` (both evaluators); raise ValueError naming the
+    argument (and the run / range index), its value or shape and what is allowed.
+
+    Run r: ``speeds_kmh[r]`` in ``speed_range_kmh``; ``profiles_m[r]`` (4, n_x_r), finite,
+    n_x_r >= 2 and profile length L_r = (n_x_r - 1) dx_m >= ``min_length_m``;
+    ``judge_ranges_m[r]`` (k_r, 2), k_r >= 1, every row [from, to] a judged range of
+    :func:`judged_range` on L_r: 0 <= from < to <= L_r. ``check_finite=False`` leaves the
+    finiteness of the profiles to the caller (the fast evaluator checks its float32 copy).
+    """
+    dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
+    if isinstance(profiles_m, np.ndarray) and profiles_m.ndim != 3:
+        raise ValueError(f"profiles_m has shape {profiles_m.shape}: must be a sequence of "
+                         "(4, n_x) arrays, one per run")
+    try:
+        profiles = list(profiles_m)
+    except TypeError:
+        raise ValueError(f"profiles_m={profiles_m!r} is out of range: must be a sequence of "
+                         "(4, n_x) arrays, one per run") from None
+    try:
+        ranges_in = list(judge_ranges_m)
+    except TypeError:
+        raise ValueError(f"judge_ranges_m={judge_ranges_m!r} is out of range: must be a "
+                         "sequence of (k, 2) arrays, one per run") from None
+    try:
+        speeds = np.asarray(speeds_kmh, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"speeds_kmh={speeds_kmh!r} is out of range: must be a sequence of "
+                         "numbers (km/h), one per run") from None
+    n_runs = len(profiles)
+    if speeds.size != n_runs:
+        raise ValueError(f"speeds_kmh has {speeds.size} entries: must have one per run of "
+                         f"profiles_m ({n_runs})")
+    if len(ranges_in) != n_runs:
+        raise ValueError(f"judge_ranges_m has {len(ranges_in)} entries: must have one per run "
+                         f"of profiles_m ({n_runs})")
+    v_lo, v_hi = speed_range_kmh
+    bad = ~((speeds >= v_lo) & (speeds <= v_hi))  # NaN is bad too
+    if bad.any():
+        r = int(np.flatnonzero(bad)[0])
+        check_range(f"speeds_kmh[{r}]", float(speeds[r]), v_lo, v_hi)
+    out_p: list[np.ndarray] = []
+    out_r: list[np.ndarray] = []
+    lengths = np.empty(n_runs)
+    for r in range(n_runs):
+        try:
+            u = np.asarray(profiles[r], dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"profiles_m[{r}] could not be converted to a float array: must "
+                             "be (4, n_x)") from None
+        if u.ndim != 2 or u.shape[0] != 4 or u.shape[1] < 2:
+            raise ValueError(f"profiles_m[{r}] has shape {u.shape}: must be (4, n_x) with n_x >= "
+                             "2 (vertical left, vertical right, lateral left, lateral right)")
+        if check_finite and not np.isfinite(u.sum()) and not np.all(np.isfinite(u)):
+            raise ValueError(f"profiles_m[{r}] contains non-finite values: must be finite")
+        length = (u.shape[1] - 1) * dx_m
+        if length < min_length_m:
+            raise ValueError(f"profiles_m[{r}] has profile length (n_x - 1) dx_m = {length:g} m "
+                             f"(n_x={u.shape[1]}): must be >= the car's wheel span "
+                             f"{min_length_m:g} m")
+        try:
+            jr = np.asarray(ranges_in[r], dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"judge_ranges_m[{r}]={ranges_in[r]!r} could not be converted to a "
+                             "float array: must be (k, 2) rows [from, to] (m)") from None
+        if jr.ndim != 2 or jr.shape[1] != 2 or jr.shape[0] < 1:
+            raise ValueError(f"judge_ranges_m[{r}] has shape {jr.shape}: must be (k, 2) with "
+                             "k >= 1 rows [from, to] (m of front-wheelset travel past the "
+                             "run's first sample)")
+        out_p.append(u)
+        out_r.append(jr)
+        lengths[r] = length
+    counts = [jr.shape[0] for jr in out_r]
+    offsets = np.zeros(n_runs + 1, np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    ranges = np.concatenate(out_r) if n_runs else np.zeros((0, 2))
+    L = np.repeat(lengths, counts)
+    i = int(_first_bad_range(ranges, L))
+    if i >= 0:
+        lo, hi = float(ranges[i, 0]), float(ranges[i, 1])
+        r = int(np.searchsorted(offsets, i, side="right") - 1)
+        try:
+            judged_range(lo, hi, float(L[i]))
+        except ValueError as e:
+            raise ValueError(f"judge_ranges_m[{r}][{i - offsets[r]}] = [{lo!r}, {hi!r}] "
+                             f"(profile length {L[i]:g} m): {e}") from None
+        raise AssertionError("unreachable: judged_range accepted a range the check refused")
+    return CheckedRuns(speeds, dx_m, out_p, ranges, counts, offsets)
+
+
+def split_runs(offsets: np.ndarray, acc_f: np.ndarray, acc_c: np.ndarray, unload: np.ndarray,
+               qp: np.ndarray, contact_loss: np.ndarray) -> list[FastResult]:
+    """One :class:`FastResult` per run from flat arrays over all ranges (run r: entries
+    offsets[r]:offsets[r + 1])."""
+    return [FastResult(acc_f[a:b], acc_c[a:b], unload[a:b], qp[a:b], contact_loss[a:b])
+            for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist())]
+
+def checked_rows(speeds_kmh, profiles_m) -> tuple[np.ndarray, np.ndarray]:
+    """(speeds (ns,), profiles (ns, 4, n_x)) of an ``evaluate_rows`` call, shapes checked."""
+    u = np.asarray(profiles_m)
+    if u.ndim != 3 or u.shape[1] != 4:
+        raise ValueError(f"profiles_m has shape {u.shape}: must be (n_sections, 4, n_x) "
+                         "(vertical left, vertical right, lateral left, lateral right)")
+    speeds = np.asarray(speeds_kmh, float).reshape(-1)
+    if speeds.size != u.shape[0]:
+        raise ValueError(f"speeds_kmh has {speeds.size} entries: must have one per row "
+                         f"of profiles_m ({u.shape[0]})")
+    return speeds, u
 
 
 class FastEvaluator:
@@ -317,14 +527,199 @@ class FastEvaluator:
         f1 = sfft.rfft(t, n=n)[:nk]
         return f0.astype(np.complex64), f1.astype(np.complex64)
 
+    @functools.lru_cache(maxsize=128)
+    def _run_plan(self, speed_kmh: float, n_x: int, dx_m: float) -> tuple:
+        """What :meth:`evaluate` derives from (speed, n_x, dx) before its FFTs: (n, H, f0, f1,
+        n_out, scale, P0 / scale, Q0 / scale, min_load / scale), the same values."""
+        n = self.n_fft(n_x, dx_m, speed_kmh)
+        H = self._response(round(speed_kmh, 3), n, round(dx_m, 9))
+        nk = H.shape[2]
+        f0, f1 = self._chord_spectra(n_x, n, nk)
+        n_out = sfft.next_fast_len(2 * (nk - 1), real=True)
+        scale = n_out / n
+        return (n, H, f0, f1, n_out, scale, self._P0 / scale, self._Q0 / scale,
+                ix.DEFAULT_MIN_LOAD_N / scale)
+
     def evaluate(self, speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray,
                  vertical_right_m: np.ndarray, lateral_left_m: np.ndarray | None = None,
-                 lateral_right_m: np.ndarray | None = None) -> FastResult:
+                 lateral_right_m: np.ndarray | None = None, *,
+                 judge_from_m: float | None = None,
+                 judge_to_m: float | None = None) -> FastResult:
         """Evaluate sections given as arrays (n_sections, n_x) sampled every ``dx_m``.
 
         Row i of each array is section i's rail profile (m, vertical positive downward,
         lateral positive to the right) along the track, in the direction of travel.
+
+        ``judge_from_m``, ``judge_to_m``: take the peaks only over output samples with the
+        front wheelset between these distances X past the first profile sample (0 <= from <
+        to <= (n_x - 1) dx_m; None = the profile's ends; both None = the whole record,
+        including the run-out after the profile, as before). Output sample j of the
+        band-limited history (n_out samples over the FFT period of n input samples) has the
+        front wheelset at X_j = j dx_m n / n_out (:meth:`histories`).
         """
+        speed_kmh, dx_m, u = self._checked(speed_kmh, dx_m, vertical_left_m, vertical_right_m,
+                                           lateral_left_m, lateral_right_m)
+        n_x = u.shape[2]
+        whole = judge_from_m is None and judge_to_m is None
+        if not whole:
+            lo, hi = judged_range(judge_from_m, judge_to_m, (n_x - 1) * dx_m)
+        y, n = self._histories(speed_kmh, dx_m, u)
+        n_out = y.shape[2]
+        ns = u.shape[0]
+        acc_f, acc_c, unload, qp = (np.empty(ns) for _ in range(4))
+        scale = n_out / n
+        j0, j1 = (0, n_out) if whole else judged_samples(lo, hi, dx_m * n / n_out, n_out)
+        _reduce_peaks(y, self._P0 / scale, self._Q0 / scale, self._P0.size, j0, j1, acc_f,
+                      acc_c, unload, qp, ix.DEFAULT_MIN_LOAD_N / scale)
+        acc_f *= scale
+        acc_c *= scale
+        return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
+                          wheel_unloading=unload, derailment_coefficient=qp,
+                          contact_loss=unload >= CONTACT_LOSS_UNLOADING)
+
+    def evaluate_rows(self, speeds_kmh, dx_m: float, profiles_m: np.ndarray, *,
+                      judge_from_m: float | None = None,
+                      judge_to_m: float | None = None) -> FastResult:
+        """Rows at their own speeds: ``profiles_m`` (n_sections, 4, n_x), per row the vertical
+        left, vertical right, lateral left and lateral right rail profile (m), row i run at
+        ``speeds_kmh[i]``; otherwise as :meth:`evaluate`.
+
+        One forward FFT serves every speed: the FFT length is the one :meth:`evaluate` uses
+        at the highest speed of the call (more settle padding for the slower rows, which
+        changes nothing but the bin spacing), and the rows of each speed get that speed's
+        response. Rows that all share one speed give exactly :meth:`evaluate`'s result.
+        """
+        dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
+        speeds, u = checked_rows(speeds_kmh, profiles_m)
+        if u.shape[0] == 0:
+            e = np.zeros(0)
+            return FastResult(e, e, e, e, np.zeros(0, bool))
+        for v in np.unique(speeds):
+            check_range("speed_kmh", float(v), 5.0, 400.0)
+        if u.shape[2] < 2:
+            raise ValueError(f"profiles have n_x={u.shape[2]} samples: need >= 2")
+        u = np.ascontiguousarray(u, dtype=np.float32)
+        if not np.all(np.isfinite(u)):
+            raise ValueError("profiles contain non-finite values")
+        n_x = u.shape[2]
+        whole = judge_from_m is None and judge_to_m is None
+        if not whole:
+            lo, hi = judged_range(judge_from_m, judge_to_m, (n_x - 1) * dx_m)
+        n = self.n_fft(n_x, dx_m, float(speeds.max()))
+        a = np.ascontiguousarray(u[..., 0])
+        b = np.ascontiguousarray(u[..., -1]) - a
+        U = sfft.rfft(u, n=n, axis=2)
+        ns = u.shape[0]
+        acc_f, acc_c, unload, qp = (np.empty(ns) for _ in range(4))
+        for v in np.unique(speeds):
+            rows = np.flatnonzero(speeds == v)
+            H = self._response(round(float(v), 3), n, round(dx_m, 9))
+            nk = H.shape[2]
+            f0, f1 = self._chord_spectra(n_x, n, nk)
+            Ur = U[rows] if rows.size < ns else U
+            Y = np.empty((rows.size, H.shape[1], nk), np.complex64)
+            _apply_response(H, Ur, a[rows], b[rows], f0, f1, Y)
+            n_out = sfft.next_fast_len(2 * (nk - 1), real=True)
+            y = sfft.irfft(Y, n=n_out, axis=2)
+            scale = n_out / n
+            j0, j1 = (0, n_out) if whole else judged_samples(lo, hi, dx_m * n / n_out, n_out)
+            r = tuple(np.empty(rows.size) for _ in range(4))
+            _reduce_peaks(y, self._P0 / scale, self._Q0 / scale, self._P0.size, j0, j1, *r,
+                          ix.DEFAULT_MIN_LOAD_N / scale)
+            acc_f[rows] = r[0] * scale
+            acc_c[rows] = r[1] * scale
+            unload[rows] = r[2]
+            qp[rows] = r[3]
+        return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
+                          wheel_unloading=unload, derailment_coefficient=qp,
+                          contact_loss=unload >= CONTACT_LOSS_UNLOADING)
+
+    def evaluate_runs(self, speeds_kmh, dx_m: float, profiles_m, judge_ranges_m
+                      ) -> list[FastResult]:
+        """Runs of sections, each crossed in one pass at its own speed, judged per range.
+
+        ``speeds_kmh`` (n_runs,): run r's speed; ``profiles_m[r]`` (4, n_x_r): its vertical
+        left, vertical right, lateral left and lateral right rail profile (m) every ``dx_m``,
+        referred to the chord between its end values as in :meth:`evaluate`;
+        ``judge_ranges_m[r]`` (k_r, 2): rows [from, to] of front-wheelset distance past the
+        run's first sample, each as ``judge_from_m``, ``judge_to_m`` of :meth:`evaluate`
+        (0 <= from < to <= (n_x_r - 1) dx_m). Returns one :class:`FastResult` per run with
+        arrays of length k_r, entry i = the peaks over range i.
+
+        Typical use: adjacent sections at one speed in one window [first start - lead, last
+        end + trail] with one range per section. Runs with equal (speed, n_x) share one rfft
+        and one irfft; each run has :meth:`evaluate`'s FFT length for its n_x and speed, so a
+        run with one range gives exactly :meth:`evaluate`'s result for that row and range
+        (and :meth:`evaluate_rows`' when the FFT length is the same, i.e. the row's speed is
+        the highest of that call).
+        """
+        c = checked_runs(speeds_kmh, dx_m, profiles_m, judge_ranges_m, check_finite=False)
+        n_runs = len(c.profiles_m)
+        if n_runs == 0:
+            return []
+        dx_m = c.dx_m
+        off = c.offsets
+        n_tot = int(off[-1])
+        acc_f, acc_c, unload, qp, scales = (np.empty(n_tot) for _ in range(5))
+        groups: dict[tuple[float, int], list[int]] = {}
+        for r, u in enumerate(c.profiles_m):
+            groups.setdefault((float(c.speeds_kmh[r]), u.shape[1]), []).append(r)
+        n_wheel = self._P0.size
+        for (v, n_x), members in groups.items():
+            g = len(members)
+            if g == 1:
+                r = members[0]
+                u = c.profiles_m[r][None].astype(np.float32)                 # (1, 4, n_x)
+                idx = np.arange(off[r], off[r + 1])
+                rows = np.zeros(idx.size, np.int64)
+            else:
+                u = np.array([c.profiles_m[r] for r in members], dtype=np.float32)
+                idx = np.concatenate([np.arange(off[r], off[r + 1]) for r in members])
+                rows = np.repeat(np.arange(g, dtype=np.int64), [c.counts[r] for r in members])
+            if not np.isfinite(u.sum()) and not np.all(np.isfinite(u)):
+                r = next(m for i, m in enumerate(members) if not np.all(np.isfinite(u[i])))
+                raise ValueError(f"profiles_m[{r}] contains non-finite values (in float32): "
+                                 "must be finite")
+            n, H, f0, f1, n_out, scale, P0s, Q0s, min_s = self._run_plan(v, n_x, dx_m)
+            a = np.ascontiguousarray(u[..., 0])
+            b = np.ascontiguousarray(u[..., -1]) - a
+            U = sfft.rfft(u, n=n, axis=2)
+            Y = np.empty((g, H.shape[1], H.shape[2]), np.complex64)
+            _apply_response(H, U, a, b, f0, f1, Y)
+            y = sfft.irfft(Y, n=n_out, axis=2)
+            jr = c.ranges_m[idx]
+            j0s = np.empty(idx.size, np.int64)
+            j1s = np.empty(idx.size, np.int64)
+            _judged_sample_ranges(jr[:, 0], jr[:, 1], dx_m * n / n_out, n_out, j0s, j1s)
+            _reduce_peaks_ranges(y, P0s, Q0s, n_wheel, rows, j0s, j1s, idx, acc_f, acc_c,
+                                 unload, qp, min_s)
+            scales[idx] = scale
+        acc_f *= scales
+        acc_c *= scales
+        return split_runs(off, acc_f, acc_c, unload, qp, unload >= CONTACT_LOSS_UNLOADING)
+
+    def histories(self, speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray,
+                  vertical_right_m: np.ndarray, lateral_left_m: np.ndarray | None = None,
+                  lateral_right_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(X_m, y): the filtered output histories that :meth:`evaluate` reduces to peaks.
+
+        X_m (n_out,): front-wheelset distance past the first profile sample,
+        X_j = j dx_m n / n_out over the FFT period n dx_m (circular: X_j - n dx_m for the
+        last samples, where the rear wheelsets are still before the profile's start).
+        y (ns, 2 + 4 n_ws, n_out), SI units, 20 Hz low-passed: body acceleration above the
+        front bogie and at the centre, then the dynamic wheel load dP of every wheel (index
+        2 w + side, side 0 = left), then its lateral force dQ (static P0, Q0 not included).
+        """
+        speed_kmh, dx_m, u = self._checked(speed_kmh, dx_m, vertical_left_m, vertical_right_m,
+                                           lateral_left_m, lateral_right_m)
+        y, n = self._histories(speed_kmh, dx_m, u)
+        n_out = y.shape[2]
+        return np.arange(n_out) * (dx_m * n / n_out), y.astype(float) * (n_out / n)
+
+    @staticmethod
+    def _checked(speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
+                 lateral_right_m) -> tuple[float, float, np.ndarray]:
+        """Checked speed, grid step and the profiles stacked as u (ns, 4, n_x) float32."""
         speed_kmh = check_range("speed_kmh", speed_kmh, 5.0, 400.0)
         dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
         zl = np.atleast_2d(np.asarray(vertical_left_m, float))
@@ -338,6 +733,12 @@ class FastEvaluator:
         u = np.stack([zl, zr, yl, yr], axis=1).astype(np.float32)  # (ns, 4, n_x)
         if not np.all(np.isfinite(u)):
             raise ValueError("profiles contain non-finite values")
+        return speed_kmh, dx_m, u
+
+    def _histories(self, speed_kmh: float, dx_m: float, u: np.ndarray) -> tuple[np.ndarray, int]:
+        """(y, n): raw output histories (ns, n_out_channels, n_out) float32, the irfft of the
+        kept band on n_out samples (physical values = y n_out / n), and the FFT length n on
+        the input grid."""
         n_x = u.shape[2]
         n = self.n_fft(n_x, dx_m, speed_kmh)
         H = self._response(round(speed_kmh, 3), n, round(dx_m, 9))
@@ -350,17 +751,7 @@ class FastEvaluator:
         _apply_response(H, U, a, b, f0, f1, Y)                         # (ns, n_out, nk)
         n_out = sfft.next_fast_len(2 * (nk - 1), real=True)
         # irfft on the coarser grid of the kept band (scaled to the fine grid's amplitudes)
-        y = sfft.irfft(Y, n=n_out, axis=2)  # amplitudes of the fine grid: x n_out / n
-        ns = u.shape[0]
-        acc_f, acc_c, unload, qp = (np.empty(ns) for _ in range(4))
-        scale = n_out / n
-        _reduce_peaks(y, self._P0 / scale, self._Q0 / scale, self._P0.size, acc_f, acc_c,
-                      unload, qp, ix.DEFAULT_MIN_LOAD_N / scale)
-        acc_f *= scale
-        acc_c *= scale
-        return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
-                          wheel_unloading=unload, derailment_coefficient=qp,
-                          contact_loss=unload >= CONTACT_LOSS_UNLOADING)
+        return sfft.irfft(Y, n=n_out, axis=2), n  # amplitudes of the fine grid: x n_out / n
 
 
 @functools.lru_cache(maxsize=8)

@@ -9,13 +9,19 @@ Run geometry: the front wheelset starts ``lead_in_m`` before the settled region 
 ends when the rear wheelset is ``lead_out_m`` past it. Irregularity starts under the front
 wheelset and is tapered in (raised cosine over ``taper_m``), so the run starts from the exact
 static equilibrium on a smooth track.
+
+:func:`simulate_arrays` runs the same solver on rail profiles given as arrays (the input of
+the environments and of :class:`solver.full_evaluator.FullEvaluator`): no settlement model, the
+front wheelset from the first sample to the last, indices over a judged range of its position;
+:func:`simulate_arrays_ranges` judges one such run over several ranges (the histories filtered
+once, :func:`compute_range_indices`).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -78,6 +84,8 @@ class SimulationResult:
     simulated_time_s: float = 0.0
     wall_time_s: float = 0.0
     contact_lost: bool = False
+    #: recorded samples the indices and ``contact_lost`` were taken over (None = all)
+    judged_mask: np.ndarray | None = None
 
     @property
     def car_body_acc_front(self) -> np.ndarray:
@@ -232,16 +240,205 @@ def simulate(
     return run(model, exc, v, x0, dist, mode, dt_s=dt)
 
 
+def chord_referenced(profile_m: np.ndarray) -> np.ndarray:
+    """Profile relative to the chord between its end values (last axis):
+    u_j - u_0 - (u_{n-1} - u_0) j/(n - 1), as :class:`solver.fast.FastEvaluator` refers it
+    (a uniform settlement or a constant grade excites nothing)."""
+    u = np.asarray(profile_m, float)
+    a = u[..., :1]
+    b = u[..., -1:]
+    return u - a - (b - a) * np.linspace(0.0, 1.0, u.shape[-1])
+
+
+def _profile_array(name: str, value: Any, n: int | None) -> np.ndarray:
+    """``value`` as a finite 1-D float array (of length ``n`` when given)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} could not be converted to a float array") from None
+    if a.ndim != 1:
+        raise ValueError(f"{name} has shape {a.shape}: must be 1-D (n_x,)")
+    if n is not None and a.size != n:
+        raise ValueError(f"profile shapes differ: {name} has shape {a.shape}, "
+                         f"vertical_left_m has ({n},)")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains non-finite values: must be finite")
+    return a
+
+
+def check_profile_length(model: CoupledModel, n_x: int, dx_m: float) -> float:
+    """Profile length L = (n_x - 1) dx_m (m); raise unless L >= the car's wheel span."""
+    span = float(-model.wheelset_x_m.min())
+    length = (n_x - 1) * dx_m
+    if n_x < 2 or length < span:
+        raise ValueError(f"profile length (n_x - 1) dx_m = {length:g} m (n_x={n_x}) is out of "
+                         f"range: must be >= the car's wheel span {span:g} m")
+    return length
+
+
+def simulate_arrays(
+    speed_kmh: float,
+    dx_m: float,
+    vertical_left_m: np.ndarray,
+    vertical_right_m: np.ndarray,
+    lateral_left_m: np.ndarray | None = None,
+    lateral_right_m: np.ndarray | None = None,
+    *,
+    params: ModelParams | None = None,
+    mode: str = "full",
+    judge_from_m: float | None = None,
+    judge_to_m: float | None = None,
+) -> SimulationResult:
+    """The full time-domain solver on rail profiles given as arrays (the wheels' input).
+
+    Profiles: 1-D, n_x samples every ``dx_m`` (m; vertical positive downward, lateral
+    positive to the right), already the rail profile the wheels meet (no rail-deformation map
+    applied), each referred to the chord between its end values (:func:`chord_referenced`,
+    exactly as the fast evaluator does). The front wheelset starts at the first sample
+    (X = 0) in static equilibrium and runs to the last, X = L = (n_x - 1) dx_m (wheels behind
+    it meet a zero profile until they reach X = 0); L must be >= the car's wheel span.
+
+    Indices (filtered and raw) and ``contact_lost`` are taken over the recorded samples with
+    the front wheelset at judge_from_m <= X <= judge_to_m (0 <= from < to <= L; None = 0 and
+    L), after filtering the whole history (:func:`compute_indices`). ``position_m`` of the
+    result is X; ``excitation`` holds the chord-referred profiles.
+    """
+    from .fast import judged_range
+
+    model, exc, v, length, dt, (lo, hi) = _arrays_setup(
+        speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m, lateral_right_m,
+        params, mode, lambda length: judged_range(judge_from_m, judge_to_m, length))
+    return run(model, exc, v, 0.0, length, mode, dt_s=dt, judged_m=(lo, hi))
+
+
+@dataclass
+class JudgedIndices:
+    """The indices of one judged range of a run (:func:`simulate_arrays_ranges`): as
+    ``SimulationResult.indices``, ``raw_indices`` and ``contact_lost`` of
+    :func:`simulate_arrays` with ``judge_from_m=x_from_m, judge_to_m=x_to_m``; ``mask`` is
+    the recorded samples judged (:func:`judged_sample_mask`)."""
+
+    x_from_m: float
+    x_to_m: float
+    indices: dict[str, float]
+    raw_indices: dict[str, float]
+    contact_lost: bool
+    mask: np.ndarray
+
+
+def checked_judge_ranges(judge_ranges_m: Any, length_m: float,
+                         name: str = "judge_ranges_m") -> np.ndarray:
+    """``judge_ranges_m`` as a (k, 2) float array of rows [from, to], k >= 1, each a judged
+    range of :func:`solver.fast.judged_range` on a profile of length ``length_m`` (0 <= from
+    < to <= length_m); ValueError naming ``name`` (and the row) otherwise."""
+    from .fast import judged_range
+
+    try:
+        jr = np.asarray(judge_ranges_m, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={judge_ranges_m!r} could not be converted to a float array: "
+                         "must be (k, 2) rows [from, to] (m)") from None
+    if jr.ndim != 2 or jr.shape[1] != 2 or jr.shape[0] < 1:
+        raise ValueError(f"{name} has shape {jr.shape}: must be (k, 2) with k >= 1 rows "
+                         "[from, to] (m of front-wheelset travel past the first sample)")
+    for i in range(jr.shape[0]):
+        lo, hi = float(jr[i, 0]), float(jr[i, 1])
+        try:
+            judged_range(lo, hi, length_m)
+        except ValueError as e:
+            raise ValueError(f"{name}[{i}] = [{lo!r}, {hi!r}] (profile length "
+                             f"{length_m:g} m): {e}") from None
+    return jr
+
+
+def simulate_arrays_ranges(
+    speed_kmh: float,
+    dx_m: float,
+    vertical_left_m: np.ndarray,
+    vertical_right_m: np.ndarray,
+    lateral_left_m: np.ndarray | None = None,
+    lateral_right_m: np.ndarray | None = None,
+    *,
+    judge_ranges_m: Any,
+    params: ModelParams | None = None,
+    mode: str = "full",
+) -> tuple[SimulationResult, list[JudgedIndices]]:
+    """:func:`simulate_arrays` judged over several ranges from ONE integration.
+
+    ``judge_ranges_m`` (k, 2): rows [from, to] of front-wheelset position X past the first
+    sample, each as ``judge_from_m``, ``judge_to_m`` of :func:`simulate_arrays` (0 <= from <
+    to <= L). The histories are filtered once (:func:`compute_range_indices`); entry i of the
+    returned list holds range i's indices, equal to those of :func:`simulate_arrays` judged
+    over that range (the same run: the integration does not depend on the judged range). The
+    result's own ``indices`` are judged over the whole run [0, L], as simulate_arrays'
+    default.
+    """
+    model, exc, v, length, dt, jr = _arrays_setup(
+        speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m, lateral_right_m,
+        params, mode, lambda length: checked_judge_ranges(judge_ranges_m, length))
+    res = _integrate(model, exc, v, 0.0, length, mode, dt_s=dt)
+    ranges = [(0.0, length)] + [(float(a), float(b)) for a, b in jr]
+    judged = compute_range_indices(res, ranges)
+    whole = judged[0]
+    res.indices.update(whole.indices)
+    res.raw_indices.update(whole.raw_indices)
+    res.contact_lost = whole.contact_lost
+    res.judged_mask = whole.mask
+    return res, judged[1:]
+
+
+def _arrays_setup(speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
+                  lateral_right_m, params, mode, check_judged: Callable[[float], Any]) -> tuple:
+    """Checks and excitation of :func:`simulate_arrays`: (model, exc, v, L, dt,
+    check_judged(L)), the judged range(s) checked right after the profile length."""
+    speed_kmh = check_range("speed_kmh", speed_kmh, *SPEED_RANGE_KMH)
+    dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
+    if mode not in MODES:
+        raise ValueError(f"mode={mode!r} is out of range: must be one of {MODES}")
+    zl = _profile_array("vertical_left_m", vertical_left_m, None)
+    n_x = zl.size
+    zr = _profile_array("vertical_right_m", vertical_right_m, n_x)
+    yl = np.zeros(n_x) if lateral_left_m is None else _profile_array("lateral_left_m", lateral_left_m, n_x)
+    yr = np.zeros(n_x) if lateral_right_m is None else _profile_array("lateral_right_m", lateral_right_m, n_x)
+    params = params or ModelParams()
+    model = build_model(params)
+    length = check_profile_length(model, n_x, dx_m)
+    judged = check_judged(length)
+    u = chord_referenced(np.stack([zl, zr, yl, yr]))
+    zeros = np.zeros(n_x)
+    exc = Excitation(x0_m=0.0, dx_m=dx_m, vertical_left_m=u[0], vertical_right_m=u[1],
+                     lateral_left_m=u[2], lateral_right_m=u[3], settlement_m=zeros,
+                     rail_settlement_m=zeros)
+    v = speed_kmh / 3.6
+    dt = resolve_dt(model, mode, v)
+    return model, exc, v, length, dt, judged
+
+
 def run(model: CoupledModel, exc: Excitation, speed_m_s: float, x_start_m: float,
         distance_m: float, mode: str, track: ModalTrack | None = None,
-        track_offset_m: float = 0.0, dt_s: float | None = None) -> SimulationResult:
+        track_offset_m: float = 0.0, dt_s: float | None = None, *,
+        judged_m: tuple[float, float] | None = None) -> SimulationResult:
     """Integrate the prepared excitation and compute the indices.
 
     ``track`` replaces the model's ring, e.g. a long straight sine-basis track from
     :func:`solver.model.track_for` (then line position x sits at track position
     x - ``track_offset_m``). ``dt_s`` overrides the time step (default: the parameter's, or
     1e-4 s when it is None); no stability check here (see :func:`solver.model.resolve_dt`).
+    ``judged_m = (x_from, x_to)``: take the indices only over recorded samples with the front
+    wheelset at line position x_from <= x <= x_to (see :func:`judged_sample_mask`; None = all).
     """
+    res = _integrate(model, exc, speed_m_s, x_start_m, distance_m, mode, track,
+                     track_offset_m, dt_s)
+    mask = None if judged_m is None else judged_sample_mask(res.position_m, *judged_m)
+    compute_indices(res, mask)
+    return res
+
+
+def _integrate(model: CoupledModel, exc: Excitation, speed_m_s: float, x_start_m: float,
+               distance_m: float, mode: str, track: ModalTrack | None = None,
+               track_offset_m: float = 0.0, dt_s: float | None = None) -> SimulationResult:
+    """The integration of :func:`run`: the result with its histories, indices not yet
+    computed."""
     p = model.params
     sim = p.simulation
     dt = dt_s if dt_s is not None else (sim.dt_s if sim.dt_s is not None else DEFAULT_DT_S)
@@ -313,23 +510,92 @@ def run(model: CoupledModel, exc: Excitation, speed_m_s: float, x_start_m: float
         excitation_under_front_m=rec_eta[:n_ok], rail_deflection_front_m=rec_zr[:n_ok],
         static_wheel_load_N=static_P, excitation=exc,
         simulated_time_s=n_steps * dt, wall_time_s=wall)
-    compute_indices(res)
     return res
 
 
-def compute_indices(res: SimulationResult) -> None:
-    """Fill ``res.indices`` (20 Hz low-passed peaks, spec section 7) and ``res.raw_indices``."""
+def judged_sample_mask(position_m: np.ndarray, x_from_m: float, x_to_m: float,
+                       tol_m: float = 1e-9) -> np.ndarray:
+    """Samples with x_from_m <= position_m <= x_to_m (within ``tol_m``); if none, the first
+    sample at or after x_from_m (the last sample when there is none)."""
+    x = np.asarray(position_m, float)
+    mask = (x >= x_from_m - tol_m) & (x <= x_to_m + tol_m)
+    if x.size and not mask.any():
+        mask[min(int(np.searchsorted(x, x_from_m - tol_m)), x.size - 1)] = True
+    return mask
+
+
+def compute_indices(res: SimulationResult, mask: np.ndarray | None = None) -> None:
+    """Fill ``res.indices`` (20 Hz low-passed peaks, spec section 7) and ``res.raw_indices``.
+
+    ``mask`` (bool, one per recorded sample; None = all): the histories are filtered whole,
+    then the peaks, ``res.contact_lost`` and the Sperling indices (of the unfiltered
+    histories) are taken over the masked samples only; it is stored as ``res.judged_mask``.
+    """
+    n = res.time_s.size
+    sel = slice(None) if mask is None else _checked_mask(mask, n)
+    res.judged_mask = None if mask is None else sel
+    hist = _index_histories(res)
+    indices, raw, lost = _indices_over(res, hist, sel, mask is None)
+    res.indices.update(indices)
+    res.raw_indices.update(raw)
+    res.contact_lost = lost
+
+
+def compute_range_indices(res: SimulationResult,
+                          ranges_m: list[tuple[float, float]]) -> list[JudgedIndices]:
+    """The indices of :func:`compute_indices` for several judged ranges of one run: the
+    histories are filtered once, then for range i = (x_from, x_to) the peaks, contact_lost
+    and Sperling indices are taken over :func:`judged_sample_mask` (position_m, x_from,
+    x_to), exactly as ``compute_indices(res, that mask)`` takes them (``res`` is not
+    changed)."""
+    hist = _index_histories(res)
+    out = []
+    for x_from, x_to in ranges_m:
+        sel = judged_sample_mask(res.position_m, x_from, x_to)
+        indices, raw, lost = _indices_over(res, hist, sel, False)
+        out.append(JudgedIndices(float(x_from), float(x_to), indices, raw, lost, sel))
+    return out
+
+
+def _checked_mask(mask: np.ndarray, n: int) -> np.ndarray:
+    sel = np.asarray(mask, dtype=bool)
+    if sel.shape != (n,):
+        raise ValueError(f"mask has shape {sel.shape}: must be ({n},), one per recorded sample")
+    if not sel.any():
+        raise ValueError("mask selects no recorded sample: must select at least one")
+    return sel
+
+
+def _index_histories(res: SimulationResult) -> dict[bool, tuple[np.ndarray, ...]]:
+    """{filtered: (body (cars, 5, n), P (n, n_ws, 2), Q (n, n_ws, 2))}: the whole histories
+    the indices are taken from, 20 Hz low-passed (True) and raw (False)."""
     fs = res.sample_rate_hz
-    P0 = res.static_wheel_load_N[None, :, :]
-    for filtered, target in ((True, res.indices), (False, res.raw_indices)):
+    out = {}
+    for filtered in (True, False):
         def f(sig, cutoff):
             return ix.lowpass(sig, fs, cutoff) if filtered else sig
         body = np.moveaxis(res.body, 0, -1)  # (cars, 5, n)
         body = f(body, ix.CAR_BODY_FILTER_HZ)
         P = f(np.moveaxis(res.wheel_load_N, 0, -1), ix.WHEEL_FORCE_FILTER_HZ)
         Q = f(np.moveaxis(res.lateral_force_N, 0, -1), ix.WHEEL_FORCE_FILTER_HZ)
-        P = np.moveaxis(P, -1, 0)
-        Q = np.moveaxis(Q, -1, 0)
+        out[filtered] = (body, np.moveaxis(P, -1, 0), np.moveaxis(Q, -1, 0))
+    return out
+
+
+def _indices_over(res: SimulationResult, hist, sel, whole: bool
+                  ) -> tuple[dict[str, float], dict[str, float], bool]:
+    """(indices, raw_indices, contact_lost) over the samples ``sel`` of the histories
+    ``hist`` (:func:`_index_histories`); ``whole``: sel selects everything (no mask)."""
+    fs = res.sample_rate_hz
+    P0 = res.static_wheel_load_N[None, :, :]
+    indices: dict[str, float] = {}
+    raw: dict[str, float] = {}
+    lost = False
+    for filtered, target in ((True, indices), (False, raw)):
+        body, P, Q = hist[filtered]
+        body = body[..., sel]
+        P = P[sel]
+        Q = Q[sel]
         target["car_body_acc_front"] = float(np.max(np.abs(body[:, K.REC_ACC_FRONT])))
         target["car_body_acc_centre"] = float(np.max(np.abs(body[:, K.REC_ACC_CENTRE])))
         target["car_body_acc_rear"] = float(np.max(np.abs(body[:, K.REC_ACC_REAR])))
@@ -342,9 +608,14 @@ def compute_indices(res: SimulationResult) -> None:
         target["wheel_load_max"] = float(np.max(P))
         target["wheel_load_min"] = float(np.min(P))
         if filtered:
-            res.contact_lost = bool(np.any(qp.contact_lost))
-    res.indices["sperling_vertical"] = float(ix.sperling_index(res.car_body_acc_centre, fs, "vertical"))
-    res.indices["sperling_lateral"] = float(ix.sperling_index(res.car_body_lateral_acc, fs, "lateral"))
+            lost = bool(np.any(qp.contact_lost))
+    centre, lateral = res.car_body_acc_centre[sel], res.car_body_lateral_acc[sel]
+    if whole or centre.size >= 2:
+        indices["sperling_vertical"] = float(ix.sperling_index(centre, fs, "vertical"))
+        indices["sperling_lateral"] = float(ix.sperling_index(lateral, fs, "lateral"))
+    else:  # a single judged sample has no spectrum
+        indices["sperling_vertical"] = indices["sperling_lateral"] = float("nan")
+    return indices, raw, lost
 
 
 def cosine_trough(wavelength_m: float, depth_m: float, centre_m: float = 0.0) -> CosineTrough:
