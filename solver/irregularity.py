@@ -43,6 +43,7 @@ __all__ = [
     "german_spectrum",
     "IrregularityProfile",
     "sample_german",
+    "sample_german_fft",
     "rms_german",
     "read_irregularity_csv",
     "write_irregularity_csv",
@@ -351,6 +352,51 @@ def _series_uniform(
     return out[:, :n_pts]
 
 
+def _check_sample_args(length_m, dx_m, wavelength_min_m, wavelength_max_m, x0_m, rng):
+    """Checked (length, dx, lmin, lmax, x0) of a random sample (shared by both samplers)."""
+    length = _check_positive("length_m", length_m)
+    dx = _check_positive("dx_m", dx_m)
+    if dx > length:
+        raise ValueError(f"dx_m={dx_m!r} is out of range: must be <= length_m={length_m!r}")
+    lmin, lmax = _check_band(wavelength_min_m, wavelength_max_m)
+    if lmin < 2.0 * dx:
+        raise ValueError(
+            f"wavelength_min_m={wavelength_min_m!r} is out of range: must be >= 2*dx_m={2 * dx!r}"
+        )
+    try:
+        x0 = float(x0_m)
+    except (TypeError, ValueError):
+        raise ValueError(f"x0_m={x0_m!r} is out of range: must be a finite number") from None
+    if not math.isfinite(x0):
+        raise ValueError(f"x0_m={x0_m!r} is out of range: must be a finite number")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng={rng!r} is out of range: must be a numpy.random.Generator")
+    return length, dx, lmin, lmax, x0
+
+
+def _rails(x: np.ndarray, eta: np.ndarray, spec: GermanSpectrum) -> IrregularityProfile:
+    """Left/right rails from (vertical, cross-level, alignment, gauge):
+    z_L = z_v - b theta_c, z_R = z_v + b theta_c, y_L = y_a - g/2, y_R = y_a + g/2."""
+    z_v, theta_c, y_a, g = eta
+    b = spec.b
+    return IrregularityProfile(
+        x_m=x,
+        left_vertical_m=z_v - b * theta_c,
+        right_vertical_m=z_v + b * theta_c,
+        left_lateral_m=y_a - 0.5 * g,
+        right_lateral_m=y_a + 0.5 * g,
+        b_m=b,
+    )
+
+
+def _terms(spec: GermanSpectrum, W: np.ndarray, dW: float, rng: np.random.Generator):
+    """(amplitudes sqrt(2 S(W_k) dW), phases ~ U[0, 2 pi)) of the four components, (4, n_terms)
+    each; the phases are one draw in the order of :data:`COMPONENTS`."""
+    phases = rng.uniform(0.0, 2.0 * math.pi, size=(len(COMPONENTS), W.size))
+    amp = np.sqrt(2.0 * dW * np.vstack([spec.psd(c, W) for c in COMPONENTS]))
+    return amp, phases
+
+
 def sample_german(
     length_m: float,
     dx_m: float,
@@ -372,23 +418,8 @@ def sample_german(
     Default n_terms: smallest count with period 2 pi/dW >= 2 length_m, and at least 500.
     wavelength_min_m must be >= 2 dx_m (no aliasing on the sampling grid).
     """
-    length = _check_positive("length_m", length_m)
-    dx = _check_positive("dx_m", dx_m)
-    if dx > length:
-        raise ValueError(f"dx_m={dx_m!r} is out of range: must be <= length_m={length_m!r}")
-    lmin, lmax = _check_band(wavelength_min_m, wavelength_max_m)
-    if lmin < 2.0 * dx:
-        raise ValueError(
-            f"wavelength_min_m={wavelength_min_m!r} is out of range: must be >= 2*dx_m={2 * dx!r}"
-        )
-    try:
-        x0 = float(x0_m)
-    except (TypeError, ValueError):
-        raise ValueError(f"x0_m={x0_m!r} is out of range: must be a finite number") from None
-    if not math.isfinite(x0):
-        raise ValueError(f"x0_m={x0_m!r} is out of range: must be a finite number")
-    if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"rng={rng!r} is out of range: must be a numpy.random.Generator")
+    length, dx, lmin, lmax, x0 = _check_sample_args(length_m, dx_m, wavelength_min_m,
+                                                    wavelength_max_m, x0_m, rng)
     spec = _resolve_spectrum(level_or_spectrum)
 
     w_lo, w_hi = 2.0 * math.pi / lmax, 2.0 * math.pi / lmin
@@ -402,22 +433,52 @@ def sample_german(
     dW = (w_hi - w_lo) / n
     W = w_lo + (np.arange(n) + 0.5) * dW
 
-    phases = rng.uniform(0.0, 2.0 * math.pi, size=(len(COMPONENTS), n))
-    amp = np.sqrt(2.0 * dW * np.vstack([spec.psd(c, W) for c in COMPONENTS]))
+    amp, phases = _terms(spec, W, dW, rng)
 
     n_pts = int(math.floor(length / dx * (1.0 + 1e-12))) + 1
     eta = _series_uniform(x0, dx, n_pts, W, amp, phases)
-    z_v, theta_c, y_a, g = eta
     x = x0 + np.arange(n_pts, dtype=float) * dx
-    b = spec.b
-    return IrregularityProfile(
-        x_m=x,
-        left_vertical_m=z_v - b * theta_c,
-        right_vertical_m=z_v + b * theta_c,
-        left_lateral_m=y_a - 0.5 * g,
-        right_lateral_m=y_a + 0.5 * g,
-        b_m=b,
-    )
+    return _rails(x, eta, spec)
+
+
+def sample_german_fft(
+    length_m: float,
+    dx_m: float,
+    level_or_spectrum: Union[str, GermanSpectrum],
+    rng: np.random.Generator,
+    wavelength_min_m: float = 1.0,
+    wavelength_max_m: float = 80.0,
+    x0_m: float = 0.0,
+) -> IrregularityProfile:
+    """The same trigonometric series as :func:`sample_german`, on the FFT's frequency grid.
+
+    eta(x_j) = sum_k sqrt(2 S(W_k) dW) cos(W_k x_j + phi_k) with W_k = k dW, dW = 2 pi/(M dx),
+    every k with 2 pi/wavelength_max_m <= W_k <= 2 pi/wavelength_min_m and 0 < k < M/2, and
+    M = next_fast_len(2 n_pts): the period M dx is at least twice the sample's length, as in
+    :func:`sample_german`. Evaluated exactly as an inverse real FFT of length M (O(M log M)
+    instead of O(n_pts x n_terms): ~100x faster for a 1.3 km line at 0.5 m). Phases
+    phi ~ U[0, 2 pi) from ``rng``, one (4, n_terms) draw (vertical, cross-level, alignment,
+    gauge). Not the same sample as :func:`sample_german` for the same generator.
+    """
+    import scipy.fft as sfft
+
+    length, dx, lmin, lmax, x0 = _check_sample_args(length_m, dx_m, wavelength_min_m,
+                                                    wavelength_max_m, x0_m, rng)
+    spec = _resolve_spectrum(level_or_spectrum)
+    n_pts = int(math.floor(length / dx * (1.0 + 1e-12))) + 1
+    M = sfft.next_fast_len(2 * n_pts, real=True)
+    dW = 2.0 * math.pi / (M * dx)
+    k0 = max(1, int(math.ceil((2.0 * math.pi / lmax) / dW - 1e-9)))
+    k1 = min((M - 1) // 2, int(math.floor((2.0 * math.pi / lmin) / dW + 1e-9)))
+    k = np.arange(k0, k1 + 1)
+    W = k * dW
+    amp, phases = _terms(spec, W, dW, rng)
+    C = np.zeros((len(COMPONENTS), M // 2 + 1), complex)
+    # irfft(C)[j] = (2/M) Re sum_k C_k e^{2 pi i k j / M} for 0 < k < M/2
+    C[:, k] = 0.5 * M * amp * np.exp(1j * (phases + W * x0))
+    eta = sfft.irfft(C, n=M, axis=1)[:, :n_pts]
+    x = x0 + np.arange(n_pts, dtype=float) * dx
+    return _rails(x, eta, spec)
 
 
 def rms_german(
