@@ -27,6 +27,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_solver.py
 	$(BIN)/python benchmarks/bench_fast.py
 	$(BIN)/python benchmarks/bench_thresholds.py
+	$(BIN)/python benchmarks/bench_rail_operator.py
+	$(BIN)/python benchmarks/bench_env.py
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache

@@ -1,0 +1,95 @@
+"""Settlement growth: statistics over many seeds against the spec's calibration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tunnelgym.scenario import load_scenario
+from tunnelgym.settlement_process import SettlementProcess, power_law, trough_shape
+
+X = np.arange(-60.0, 1265.0, 0.5)
+QUIET = {"hotspots": {"spacing_m": 1e6}, "events": {"rate_per_km_year": 0.0}}
+
+
+def _run(sc, seeds, months=120, keep=(12, 120)):
+    out = {m: [] for m in keep}
+    for s in seeds:
+        p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(s))
+        for m in range(1, months + 1):
+            p.step()
+            if m in out:
+                out[m].append(p.troughs.depth_m[~p.troughs.hotspot].copy())
+    return {m: np.concatenate(v) for m, v in out.items()}
+
+
+def test_mean_ten_year_depth_and_cv():
+    """Mean 10-year local depth = mean_depth_10y_m; CV of one trough's gamma process = cv_10y."""
+    sc = load_scenario(None, overrides={**QUIET, "troughs": {"depth_log_sigma": 0.0}})
+    d = _run(sc, range(150))[120]
+    assert d.size > 1000
+    se = d.std() / np.sqrt(d.size)
+    assert abs(d.mean() - 0.040) < 4 * se
+    assert d.std() / d.mean() == pytest.approx(0.4, rel=0.08)
+
+
+def test_mean_kept_with_spread_between_troughs():
+    sc = load_scenario(None, overrides=QUIET)
+    d = _run(sc, range(150))[120]
+    assert d.mean() == pytest.approx(0.040, rel=0.06)
+    assert d.std() / d.mean() > 0.5  # the lognormal spread adds to the process's CV
+
+
+def test_half_in_year_one_at_b_03():
+    """b = 0.3 (t0 = 0) reproduces 'half of the 10-year settlement in year 1'."""
+    sc = load_scenario(None, overrides={**QUIET, "troughs": {"exponent_b": 0.3, "depth_log_sigma": 0.0}})
+    d = _run(sc, range(100))
+    ratio = d[12].mean() / d[120].mean()
+    assert ratio == pytest.approx(0.5, abs=0.03)
+    assert float(power_law(1.0, 0.3, 0.0) / power_law(10.0, 0.3, 0.0)) == pytest.approx(0.501, abs=1e-3)
+
+
+def test_event_rate():
+    """Poisson events at rate_per_km_year: 1.2 km x 10 yr x 0.5 = 6 per episode on average."""
+    sc = load_scenario(None, overrides={"events": {"rate_per_km_year": 0.5}})
+    counts = []
+    for s in range(200):
+        p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(s))
+        for _ in range(120):
+            p.step()
+        counts.append(len(p.events))
+    counts = np.asarray(counts)
+    assert counts.mean() == pytest.approx(6.0, abs=4 * np.sqrt(6.0 / counts.size))
+    assert counts.var() / counts.mean() == pytest.approx(1.0, abs=0.3)  # Poisson
+
+
+def test_hotspots_and_troughs_per_km():
+    sc = load_scenario()
+    n_hot, n_reg = [], []
+    for s in range(300):
+        p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(s))
+        n_hot.append(p.troughs.hotspot.sum())
+        n_reg.append((~p.troughs.hotspot).sum())
+    assert np.mean(n_hot) == pytest.approx(1200 / 350, rel=0.1)
+    assert np.mean(n_reg) == pytest.approx(12.0, rel=0.05)
+
+
+def test_regional_drift_and_profile_sum():
+    sc = load_scenario(None, overrides={**QUIET, "regional": {"spatial_variation": 0.0}})
+    p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(3))
+    for _ in range(12):
+        p.step()
+    np.testing.assert_allclose(p.regional_m, 0.003, rtol=1e-12)
+    t = p.troughs
+    ref = sum(d * trough_shape(X, c, w, "cosine") for c, w, d in zip(t.centre_m, t.wavelength_m, t.depth_m))
+    np.testing.assert_allclose(p.settlement_m() - p.regional_m, ref, atol=1e-15)
+
+
+def test_same_seed_same_settlement():
+    sc = load_scenario()
+    a, b = (SettlementProcess(sc, X, 1200.0, np.random.default_rng(9)) for _ in range(2))
+    for _ in range(30):
+        a.step()
+        np.random.seed(123)  # numpy's global generator must not matter
+        b.step()
+    np.testing.assert_array_equal(a.settlement_m(), b.settlement_m())

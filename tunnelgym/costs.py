@@ -1,0 +1,75 @@
+"""Costs of one step (spec ``environment.md`` sections 3 and 5), pure functions, CNY.
+
+Delay of one train through a restriction zone of length L_z at v_r below the line speed v0:
+
+    dt = (L_z + L_train)(1/v_r - 1/v0) + (v0 - v_r)^2 / (2 v0) (1/a + 1/b)
+
+(braking from v0 to v_r before the zone at b, running the zone until the train's tail has left
+it, accelerating back at a). A zone is a maximal run of adjacent sections restricted to the
+same speed; adjacent zones at different speeds are counted as separate zones (each with its own
+braking and acceleration: an upper bound of the exact running-time loss).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .scenario import CostSpec
+
+SECONDS_PER_HOUR = 3600.0
+
+
+def restriction_delay_s(zone_length_m: float, restricted_kmh: float, line_kmh: float,
+                        train_length_m: float, acceleration_m_s2: float,
+                        deceleration_m_s2: float) -> float:
+    """Running-time loss dt (s) of one train through one restriction zone (formula above)."""
+    v0, vr = line_kmh / 3.6, restricted_kmh / 3.6
+    if vr >= v0:
+        return 0.0
+    return ((zone_length_m + train_length_m) * (1.0 / vr - 1.0 / v0)
+            + (v0 - vr) ** 2 / (2.0 * v0) * (1.0 / acceleration_m_s2 + 1.0 / deceleration_m_s2))
+
+
+def restriction_zones(speed_kmh: np.ndarray, line_kmh: float) -> list[tuple[int, int, float]]:
+    """Maximal runs (first section, last section + 1, speed) of equal speed below the line speed."""
+    zones = []
+    i, n = 0, len(speed_kmh)
+    while i < n:
+        v = float(speed_kmh[i])
+        j = i + 1
+        while j < n and float(speed_kmh[j]) == v:
+            j += 1
+        if v < line_kmh:
+            zones.append((i, j, v))
+        i = j
+    return zones
+
+
+def delay_cost_cny(speed_kmh: np.ndarray, line_kmh: float, section_length_m: float,
+                   c: CostSpec) -> tuple[float, float]:
+    """(delay per train in s, its cost over one step in CNY).
+
+    cost = sum_zones dt x trains/day x days x (passengers x value of time + train-hour cost) / 3600.
+    """
+    dt = sum(restriction_delay_s((j - i) * section_length_m, v, line_kmh, c.train_length_m,
+                                 c.acceleration_m_s2, c.deceleration_m_s2)
+             for i, j, v in restriction_zones(speed_kmh, line_kmh))
+    per_second = (c.trains_per_day * c.days_per_step
+                  * (c.passengers_per_train * c.value_of_time_cny_per_h + c.train_hour_cny)
+                  / SECONDS_PER_HOUR)
+    return dt, dt * per_second
+
+
+def comfort_cost_cny(exceeding: np.ndarray, c: CostSpec) -> float:
+    """Passenger passages over the comfort limit x cost per passage: every passenger of every
+    train of the step crosses each exceeding section once."""
+    passages = c.trains_per_day * c.days_per_step * c.passengers_per_train
+    return float(np.count_nonzero(exceeding)) * passages * c.comfort_cost_per_passage_cny
+
+
+def cells_touched(change_m: np.ndarray, cell_points: int, threshold_m: float) -> int:
+    """Number of cells (``cell_points`` grid points each) where |change| exceeds the threshold."""
+    n = change_m.size // cell_points * cell_points
+    a = np.abs(change_m[:n]).reshape(-1, cell_points).max(axis=1)
+    extra = np.abs(change_m[n:]).max() if change_m.size > n else 0.0
+    return int(np.count_nonzero(a > threshold_m)) + int(extra > threshold_m)

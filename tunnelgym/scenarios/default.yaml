@@ -1,0 +1,103 @@
+# Every default of the maintenance environment, with its source.
+#   [spec] shared/spec/environment.md (published monitoring data and practice)
+#   [A]    engineering assumption (no source gave a number): change it for your line.
+# Presets and user files override fields of this file (`base: <preset>`, default: this one).
+name: default
+description: >-
+  A metro shield tunnel between two stations on moderately soft ground: regional drift,
+  train-induced local troughs with hotspots, rare construction or leakage events.
+
+line:
+  section_length_m: 100.0      # [spec 1] maintenance sections of 100 m
+  grid_dx_m: 0.5               # [spec 1] profile grid (<= 1 m; rings 1.0-1.5 m); suits the fast evaluator
+  window_lead_m: 80.0          # [A] the window reaches back the longest trough (80 m, > one car + the solver's
+                               #     20 m lead-in), so a trough ending at a section's start lies whole in its
+                               #     window (with 40 m the next section's peak came out up to 46 % low)
+  window_trail_m: 5.0          # [A] and 5 m ahead (the zero-phase 20 Hz filter looks ~1 m ahead)
+
+regional:
+  rate_m_per_year: 0.003       # [spec 2] 3 mm/yr (0-20; Shanghai today a few mm/yr)
+  spatial_variation: 0.3       # [A] +-30 % of the rate along the line
+  variation_wavelength_m: 2000.0  # [A] the drift varies over kilometres
+
+troughs:
+  per_km: 10.0                 # [A] about one local trough per 100 m section (Poisson)
+  shape: cosine                # [spec 2] full-wave cosine (gaussian allowed)
+  wavelength_min_m: 10.0       # [spec 2] 10-80 m, uniform
+  wavelength_max_m: 80.0
+  exponent_b: 0.4              # [spec 2] power-law mean exponent (0.25-0.7)
+  age_t0_years: 0.0            # [spec 2] t0 of E[D(t)] ~ (t + t0)^b - t0^b: settlement counted from opening
+  mean_depth_10y_m: 0.040      # [spec 2] mean 10-year local depth ~40 mm (10-300 mm)
+  depth_log_sigma: 0.5         # [A] lognormal spread of the 10-year mean between troughs (mean kept)
+  cv_10y: 0.4                  # [spec 2] coefficient of variation of D(10 yr), 0.3-0.5
+
+hotspots:
+  spacing_m: 350.0             # [spec 2] about one per 200-500 m (Poisson)
+  factor_min: 3.0              # [spec 2] grow 3-10x faster (uniform)
+  factor_max: 10.0
+
+events:
+  rate_per_km_year: 0.05       # [spec 2] 0.02-0.1 per km per year (Poisson)
+  depth_median_m: 0.010        # [spec 2] lognormal, median 10 mm
+  depth_log_sigma: 0.66        # [spec 2] 3-40 mm as the central 95 %: ln(40/10)/1.96 ~ ln(10/3)/1.96
+  new_trough_probability: 0.5  # [A] half the events open a new trough, half deepen and speed up the nearest
+  speedup_factor: 2.0          # [A] an event doubles the growth rate of the trough it hits
+
+feedback:
+  enabled: false               # [spec 2] optional
+  rate_per_mm_chord: 0.05      # [spec 2] train-induced rate x (1 + 0.05 per mm of 10 m chord offset)
+  train_induced_fraction: 1.0  # [A] local troughs are train-induced
+  speed_exponent: 1.0          # [A] train-induced rate x (v / v_line)^exponent
+
+monitoring:
+  levelling_noise_m: 0.0005    # [spec 2] sigma 0.3-1 mm
+  point_spacing_m: 5.0         # [A] a levelling point every ~4 rings
+  growth_smoothing: 0.2        # [A] exponential smoothing of the monthly depth increments
+  irregularity: german-low     # [spec/solver 5] track irregularity of each section (fixed per episode)
+
+speeds:
+  levels_kmh: [80.0, 60.0, 45.0, 25.0]  # [spec 3] line speed, then the restrictions
+
+works:
+  capacity_per_month: 2        # [spec 3] night possessions
+  shim_reserve_m: 0.030        # [spec 3] adjustment reserve of common metro fasteners
+  shim_min_reserve_m: 0.001    # [A] below 1 mm left, shimming is masked
+  shim_min_change_m: 0.0005    # [A] a 10 m cell counts as shimmed when its shims change by > 0.5 mm
+  shim_runout_m: 10.0          # [A] the correction runs out linearly over 10 m beyond the section
+  grout_uplift_mean_m: 0.008   # [spec 3] ~8 mm per campaign
+  grout_uplift_sd_m: 0.003     # [A] campaign-to-campaign spread (normal, then clipped)
+  grout_uplift_min_m: 0.002    # [spec 3] clipped 2-20 mm
+  grout_uplift_max_m: 0.020
+  grout_loss_fraction_min: 0.2 # [spec 3] 20-60 % of the uplift lost (uniform)
+  grout_loss_fraction_max: 0.6
+  grout_loss_months_min: 1     # [spec 3] over 1-3 months (uniform integer)
+  grout_loss_months_max: 3
+  grout_rate_factor_min: 0.4   # [spec 3] settlement resumes at 40-100 % of the earlier rate
+  grout_rate_factor_max: 1.0
+  grout_taper_m: 5.0           # [A] the uplift fades out over 5 m beyond the section
+  grout_min_interval_months: 3 # [A] no new campaign in a section while the last one consolidates
+
+costs:
+  shim_per_cell_cny: 2000.0        # [spec 3] ~2 k per 10 m cell
+  grout_per_cell_cny: 120000.0     # [spec 3] 50-250 k per 10 m cell
+  cell_length_m: 10.0              # [spec 3]
+  survey_per_km_cny: 1000.0        # [spec 3] 0.5-2 k per km (every step)
+  trains_per_day: 300.0            # [spec 5] per direction; one bore carries one direction
+  passengers_per_train: 600.0      # [spec 5]
+  value_of_time_cny_per_h: 30.0    # [spec 5] 15-60
+  train_hour_cny: 2000.0           # [spec 5] extra train-hours ~2 k CNY/h
+  train_length_m: 140.0            # [spec 5]
+  acceleration_m_s2: 0.8           # [spec 5] a
+  deceleration_m_s2: 0.8           # [spec 5] b
+  days_per_step: 30.4375           # one month
+  comfort_cost_per_passage_cny: 0.5  # [spec 5] per passenger passage over the comfort limit
+  reward_unit_cny: 1000000.0       # [A] reward and its parts in million CNY (costs stay in CNY in info)
+
+safety:
+  car_body_acc_limit_m_s2: 1.3     # [spec 4] comfort
+  wheel_unloading_limit: 0.6       # [spec 4] safety
+  derailment_coefficient_limit: 0.8  # [spec 4] safety
+  incident_penalty_cny: 5000000.0  # [spec 5]
+  terminate_on_incident: true      # [spec 5] the line is closed
+
+model: {}                          # solver parameters (solver.params sections); {} = the defaults

@@ -1,0 +1,210 @@
+"""Settlement growth along the line, month by month (spec ``environment.md`` section 2).
+
+S(x, t) = R(x, t) + sum_k D_k(t) phi_k(x) - U(x, t), with
+
+* regional drift R: dR/dt = r (1 + a sin(2 pi x / lambda_r + phase)), phase ~ U[0, 2 pi);
+* local troughs k: a fixed shape phi_k (full-wave cosine of wavelength s_k, or a Gaussian with
+  the same 2-sigma width, peak 1) and a depth D_k(t), a gamma process with shape function
+  eta(t) = (1 / cv^2) g(t) / g(10 yr), g(t) = (t + t0)^b - t0^b, and scale theta_k = mu_k cv^2,
+  so E[D_k(10 yr)] = mu_k and CV[D_k(10 yr)] = cv. Monthly increments are
+  dD_k = m_k Gamma(eta(t + dt) - eta(t), theta_k), m_k the trough's rate multiplier
+  (hotspot factor through mu_k, grouting's resumed-rate factor, events, feedback);
+  mu_k = mean_depth_10y exp(sigma Z - sigma^2 / 2) (lognormal, mean kept), x hotspot factor;
+* events: Poisson, rate per km per year; each opens a new trough of lognormal depth (then
+  growing like any trough) or deepens the nearest trough by that depth and multiplies its
+  rate by ``speedup_factor``;
+* grouting uplift U (kept by :mod:`tunnelgym.works`).
+
+All draws come from the generator passed in (the environment's ``np_random``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver.config import jit
+
+from .scenario import Scenario
+
+MONTH_YEARS = 1.0 / 12.0
+
+
+@jit
+def _accumulate(out, starts, offsets, values, weights):
+    """out[starts[k] + j] += weights[k] values[offsets[k] + j] for every trough k (out zeroed first)."""
+    out[:] = 0.0
+    for k in range(starts.size):
+        w = weights[k]
+        if w == 0.0:
+            continue
+        s = starts[k]
+        o0 = offsets[k]
+        n = offsets[k + 1] - o0
+        for j in range(n):
+            out[s + j] += w * values[o0 + j]
+
+
+def trough_shape(x_m: np.ndarray, centre_m: float, wavelength_m: float, shape: str) -> np.ndarray:
+    """Unit-depth trough on x: cosine 1/2 (1 + cos(2 pi (x - c) / s)) for |x - c| < s/2, or a
+    Gaussian exp(-(x - c)^2 / (2 sigma^2)) with sigma = s/4 cut at 3 sigma (zero elsewhere)."""
+    u = x_m - centre_m
+    if shape == "cosine":
+        return np.where(np.abs(u) < 0.5 * wavelength_m,
+                        0.5 * (1.0 + np.cos(2.0 * math.pi * u / wavelength_m)), 0.0)
+    sigma = 0.25 * wavelength_m
+    return np.where(np.abs(u) < 3.0 * sigma, np.exp(-0.5 * (u / sigma) ** 2), 0.0)
+
+
+def power_law(t_years: np.ndarray | float, b: float, t0_years: float) -> np.ndarray:
+    """g(t) = (t + t0)^b - t0^b."""
+    return np.power(np.asarray(t_years, float) + t0_years, b) - t0_years ** b
+
+
+@dataclass
+class TroughState:
+    """The troughs of one line as plain arrays (one entry per trough)."""
+
+    centre_m: np.ndarray
+    wavelength_m: np.ndarray
+    mu10_m: np.ndarray          # E[D(10 yr)] of the trough's own gamma process
+    age_years: np.ndarray
+    depth_m: np.ndarray
+    multiplier: np.ndarray      # growth-rate factor (grouting, events)
+    hotspot: np.ndarray         # bool
+    starts: np.ndarray          # first grid index of the shape
+    offsets: np.ndarray         # shape k is values[offsets[k]:offsets[k+1]]
+    values: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.centre_m.size)
+
+
+class SettlementProcess:
+    """Regional drift, gamma-process troughs, hotspots and events on the grid ``x_m`` (m).
+
+    Troughs are centred on ``[0, line_length_m]``; the grid may reach beyond it (the lead-in of
+    the first section's window). Depths are positive downward.
+    """
+
+    def __init__(self, scenario: Scenario, x_m: np.ndarray, line_length_m: float,
+                 rng: np.random.Generator) -> None:
+        self.sc = scenario
+        self.x_m = np.asarray(x_m, float)
+        self.dx_m = float(self.x_m[1] - self.x_m[0])
+        self.line_length_m = float(line_length_m)
+        self.rng = rng
+        rg = scenario.regional
+        phase = rng.uniform(0.0, 2.0 * math.pi)
+        self.regional_rate_m_per_year = rg.rate_m_per_year * (
+            1.0 + rg.spatial_variation * np.sin(2.0 * math.pi * self.x_m / rg.variation_wavelength_m + phase))
+        self.regional_m = np.zeros_like(self.x_m)
+        self.local_m = np.zeros_like(self.x_m)
+        self.months = 0
+        self.events: list[dict] = []
+        tr, hs = scenario.troughs, scenario.hotspots
+        km = self.line_length_m / 1000.0
+        n_reg = int(rng.poisson(tr.per_km * km))
+        n_hot = int(rng.poisson(self.line_length_m / hs.spacing_m))
+        centre = rng.uniform(0.0, self.line_length_m, n_reg + n_hot)
+        wave = rng.uniform(tr.wavelength_min_m, tr.wavelength_max_m, n_reg + n_hot)
+        mu = self._draw_mu(n_reg + n_hot)
+        factor = np.ones(n_reg + n_hot)
+        factor[n_reg:] = rng.uniform(hs.factor_min, hs.factor_max, n_hot)
+        hot = np.zeros(n_reg + n_hot, bool)
+        hot[n_reg:] = True
+        self.troughs = self._make(centre, wave, mu * factor, np.zeros(n_reg + n_hot), hot)
+        # the gamma process's constants
+        self._eta10 = 1.0 / tr.cv_10y ** 2
+        self._g10 = float(power_law(10.0, tr.exponent_b, tr.age_t0_years))
+
+    # ------------------------------------------------------------------ troughs
+    def _draw_mu(self, n: int) -> np.ndarray:
+        tr = self.sc.troughs
+        s = tr.depth_log_sigma
+        return tr.mean_depth_10y_m * np.exp(s * self.rng.standard_normal(n) - 0.5 * s * s)
+
+    def _shape(self, centre: float, wave: float) -> tuple[int, np.ndarray]:
+        half = 0.5 * wave if self.sc.troughs.shape == "cosine" else 0.75 * wave
+        i0 = max(0, int(math.floor((centre - half - self.x_m[0]) / self.dx_m)))
+        i1 = min(self.x_m.size, int(math.ceil((centre + half - self.x_m[0]) / self.dx_m)) + 1)
+        return i0, trough_shape(self.x_m[i0:i1], centre, wave, self.sc.troughs.shape)
+
+    def _make(self, centre, wave, mu, depth, hot) -> TroughState:
+        starts, vals = [], []
+        for c, w in zip(centre, wave):
+            i0, v = self._shape(float(c), float(w))
+            starts.append(i0)
+            vals.append(v)
+        offsets = np.concatenate(([0], np.cumsum([v.size for v in vals]))).astype(np.int64)
+        return TroughState(
+            centre_m=np.asarray(centre, float), wavelength_m=np.asarray(wave, float),
+            mu10_m=np.asarray(mu, float), age_years=np.zeros(len(centre)),
+            depth_m=np.asarray(depth, float), multiplier=np.ones(len(centre)),
+            hotspot=np.asarray(hot, bool), starts=np.asarray(starts, np.int64), offsets=offsets,
+            values=np.concatenate(vals) if vals else np.zeros(0))
+
+    def _append(self, centre: float, wave: float, mu: float, depth: float) -> None:
+        t = self.troughs
+        new = self._make([centre], [wave], [mu], [depth], [False])
+        self.troughs = TroughState(
+            centre_m=np.append(t.centre_m, centre), wavelength_m=np.append(t.wavelength_m, wave),
+            mu10_m=np.append(t.mu10_m, mu), age_years=np.append(t.age_years, 0.0),
+            depth_m=np.append(t.depth_m, depth), multiplier=np.append(t.multiplier, 1.0),
+            hotspot=np.append(t.hotspot, False), starts=np.append(t.starts, new.starts),
+            offsets=np.append(t.offsets, t.offsets[-1] + new.offsets[1:]),
+            values=np.concatenate((t.values, new.values)))
+
+    def troughs_in(self, lo_m: float, hi_m: float) -> np.ndarray:
+        """Indices of the troughs centred in [lo, hi)."""
+        c = self.troughs.centre_m
+        return np.flatnonzero((c >= lo_m) & (c < hi_m))
+
+    # ------------------------------------------------------------------ time
+    def step(self, rate_factor: np.ndarray | None = None) -> None:
+        """Advance one month. ``rate_factor`` (per trough, optional) multiplies this month's
+        increments (the feedback of track roughness and speed)."""
+        tr, ev = self.sc.troughs, self.sc.events
+        t = self.troughs
+        self.regional_m += self.regional_rate_m_per_year * MONTH_YEARS
+        if t.n:
+            g0 = power_law(t.age_years, tr.exponent_b, tr.age_t0_years)
+            g1 = power_law(t.age_years + MONTH_YEARS, tr.exponent_b, tr.age_t0_years)
+            d_eta = np.maximum(self._eta10 * (g1 - g0) / self._g10, 1e-300)
+            inc = self.rng.gamma(d_eta, t.mu10_m * tr.cv_10y ** 2)
+            m = t.multiplier if rate_factor is None else t.multiplier * rate_factor
+            t.depth_m += m * inc
+            t.age_years += MONTH_YEARS
+        n_ev = int(self.rng.poisson(ev.rate_per_km_year * self.line_length_m / 1000.0 * MONTH_YEARS))
+        for _ in range(n_ev):
+            self._event()
+        self.months += 1
+        self._update_local()
+
+    def _event(self) -> None:
+        ev, tr = self.sc.events, self.sc.troughs
+        where = float(self.rng.uniform(0.0, self.line_length_m))
+        depth = float(ev.depth_median_m * math.exp(ev.depth_log_sigma * self.rng.standard_normal()))
+        new = self.troughs.n == 0 or self.rng.uniform() < ev.new_trough_probability
+        if new:
+            wave = float(self.rng.uniform(tr.wavelength_min_m, tr.wavelength_max_m))
+            self._append(where, wave, float(self._draw_mu(1)[0]), depth)
+            kind, k = "new_trough", self.troughs.n - 1
+        else:
+            k = int(np.argmin(np.abs(self.troughs.centre_m - where)))
+            self.troughs.depth_m[k] += depth
+            self.troughs.multiplier[k] *= ev.speedup_factor
+            kind = "speedup"
+        self.events.append({"month": self.months + 1, "kind": kind, "trough": k,
+                            "x_m": float(self.troughs.centre_m[k]), "depth_m": depth})
+
+    def _update_local(self) -> None:
+        t = self.troughs
+        _accumulate(self.local_m, t.starts, t.offsets, t.values, t.depth_m)
+
+    def settlement_m(self) -> np.ndarray:
+        """R + sum_k D_k phi_k on the grid (m, downward), before grouting uplift."""
+        return self.regional_m + self.local_m
