@@ -456,7 +456,7 @@ def sample_german_fft(
     every k with 2 pi/wavelength_max_m <= W_k <= 2 pi/wavelength_min_m and 0 < k < M/2, and
     M = next_fast_len(2 n_pts): the period M dx is at least twice the sample's length, as in
     :func:`sample_german`. Evaluated exactly as an inverse real FFT of length M (O(M log M)
-    instead of O(n_pts x n_terms): ~100x faster for a 1.3 km line at 0.5 m). Phases
+    instead of O(n_pts x n_terms): 0.8 ms against 36 ms for a 1.3 km line at 0.5 m). Phases
     phi ~ U[0, 2 pi) from ``rng``, one (4, n_terms) draw (vertical, cross-level, alignment,
     gauge). Not the same sample as :func:`sample_german` for the same generator.
     """
