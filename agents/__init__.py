@@ -1,1 +1,9 @@
 """Maintenance agents built on tunnelgym (heuristics, optimised heuristic, PPO baselines, evaluation); see the README for what exists so far."""
+
+from .evaluation import EpisodeStats, evaluate_policy_episodes, paired_difference, summarize
+from .heuristics import (HEURISTICS, DoNothing, HeuristicPolicy, PracticeRules, PreventiveGrouting,
+                         SpeedRestrictionOnExceedance, ThresholdMaintenance, make_heuristic)
+
+__all__ = ["HEURISTICS", "DoNothing", "HeuristicPolicy", "PracticeRules", "PreventiveGrouting",
+           "SpeedRestrictionOnExceedance", "ThresholdMaintenance", "make_heuristic",
+           "EpisodeStats", "evaluate_policy_episodes", "paired_difference", "summarize"]

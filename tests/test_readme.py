@@ -21,3 +21,5 @@ def test_readme_python_blocks_run(tmp_path, monkeypatch):
     env_ns = next(ns for ns in spaces if "env" in ns)
     assert env_ns["frame"].ndim == 3 and env_ns["obs"].shape == env_ns["env"].observation_space.shape
     assert set(env_ns["info"]["reward_parts"]) == {"works", "delay", "comfort", "safety"}
+    agents_ns = next(ns for ns in spaces if "diff" in ns)
+    assert agents_ns["summary"]["ci_low"] <= agents_ns["summary"]["mean_cost"] <= agents_ns["summary"]["ci_high"]

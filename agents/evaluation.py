@@ -1,0 +1,217 @@
+"""Episode evaluation of maintenance policies on tunnelgym envs, in-process.
+
+::
+
+    stats = evaluate_policy_episodes(policy, "tunnelgym/TunnelMaintenanceSmall-v0", 20, seed=0,
+                                     env_kwargs={"horizon_months": 24})
+    summarize(stats)                       # mean cost, standard error, 95 % bootstrap CI, ...
+    paired_difference(stats_a, stats_b)    # per-seed differences a - b, mean and 95 % CI
+
+Episode ``i`` is reset with seed ``seed + i``: every policy evaluated with the same ``seed``
+meets the same settlement, irregularity and survey noise as long as its actions agree, so
+differences between policies are paired by seed.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+from scipy import stats as sps
+
+METRICS = ("cost", "comfort_exceedances", "safety_incidents", "restricted_section_months",
+           "works", "steps", "terminated")
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """Per-episode statistics, one entry per episode (arrays of equal length).
+
+    * ``cost``: minus the sum of the rewards (env reward unit, 1 M CNY by default);
+    * ``comfort_exceedances``: section-steps with car-body acceleration above its limit;
+    * ``safety_incidents``: sum of ``len(info["incidents"])``;
+    * ``restricted_section_months``: section-steps with a speed limit below line speed;
+    * ``works``: works carried out (after the env's overrides);
+    * ``steps``: steps of the episode; ``terminated``: ended by termination (an incident).
+    """
+
+    seeds: np.ndarray
+    cost: np.ndarray
+    comfort_exceedances: np.ndarray
+    safety_incidents: np.ndarray
+    restricted_section_months: np.ndarray
+    works: np.ndarray
+    steps: np.ndarray
+    terminated: np.ndarray
+    policy: str = ""
+    env: str = ""
+    env_kwargs: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.seeds.size)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One dict per episode (for a table or a CSV)."""
+        return [{"seed": int(self.seeds[i]), **{m: getattr(self, m)[i].item() for m in METRICS}}
+                for i in range(len(self))]
+
+
+def _accepts_action_masks(predict: Callable) -> bool:
+    try:
+        sig = inspect.signature(predict)
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "action_masks" or p.kind is inspect.Parameter.VAR_KEYWORD
+               for p in sig.parameters.values())
+
+
+def _check_int(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < low:
+        raise ValueError(f"{name}={value!r} is invalid: must be an integer >= {low}")
+    return int(value)
+
+
+def evaluate_policy_episodes(policy: Any, env_id_or_factory: str | Callable[..., gym.Env],
+                             n_episodes: int, seed: int, env_kwargs: dict | None = None,
+                             deterministic: bool = True) -> EpisodeStats:
+    """Run ``n_episodes`` episodes of ``policy`` with reset seeds ``seed + i``.
+
+    ``policy``: anything with SB3's ``predict(obs, state, episode_start, deterministic)``; the
+    env's ``action_masks()`` is passed as ``action_masks=`` when ``predict`` accepts it (a
+    MaskablePPO, the heuristics of :mod:`agents.heuristics`). ``env_id_or_factory``: a
+    registered id (``gymnasium.make(id, **env_kwargs)``) or a callable returning an env
+    (called as ``factory(**env_kwargs)``). The env is made once, reset per episode, closed at
+    the end.
+    """
+    if not callable(getattr(policy, "predict", None)):
+        raise TypeError(f"policy={policy!r} is invalid: must have a predict(observation, ...) method")
+    n_episodes = _check_int("n_episodes", n_episodes, 1)
+    seed = _check_int("seed", seed, 0)
+    if env_kwargs is not None and not isinstance(env_kwargs, dict):
+        raise TypeError(f"env_kwargs={env_kwargs!r} is invalid: must be a dict or None")
+    kwargs = dict(env_kwargs or {})
+    if isinstance(env_id_or_factory, str):
+        env = gym.make(env_id_or_factory, **kwargs)
+        env_name = env_id_or_factory
+    elif callable(env_id_or_factory):
+        env = env_id_or_factory(**kwargs)
+        env_name = getattr(env_id_or_factory, "__name__", repr(env_id_or_factory))
+    else:
+        raise TypeError(f"env_id_or_factory={env_id_or_factory!r} is invalid: must be an env id or a "
+                        f"callable returning an env")
+    use_masks = _accepts_action_masks(policy.predict)
+    out = {m: np.zeros(n_episodes, float if m == "cost" else (bool if m == "terminated" else np.int64))
+           for m in METRICS}
+    try:
+        base = env.unwrapped
+        has_masks = callable(getattr(base, "action_masks", None))
+        safety = base.scenario.safety
+        line_speed = float(base.levels_kmh[0])
+        for ep in range(n_episodes):
+            obs, info = env.reset(seed=seed + ep)
+            state, start = None, np.ones(1, bool)
+            cost = 0.0
+            counts = dict.fromkeys(("comfort_exceedances", "safety_incidents",
+                                    "restricted_section_months", "works", "steps"), 0)
+            while True:
+                kw = {"action_masks": base.action_masks()} if (use_masks and has_masks) else {}
+                action, state = policy.predict(obs, state=state, episode_start=start,
+                                               deterministic=deterministic, **kw)
+                start = np.zeros(1, bool)
+                action = np.asarray(action)
+                if action.ndim == 2 and action.shape[0] == 1:
+                    action = action[0]
+                obs, reward, terminated, truncated, info = env.step(action)
+                cost -= float(reward)
+                counts["steps"] += 1
+                counts["comfort_exceedances"] += int(np.count_nonzero(
+                    np.asarray(info["indices"]["car_body_acc"]) > safety.car_body_acc_limit_m_s2))
+                counts["safety_incidents"] += len(info["incidents"])
+                counts["restricted_section_months"] += int(np.count_nonzero(
+                    np.asarray(info["speed_kmh"]) < line_speed))
+                counts["works"] += int(np.count_nonzero(np.asarray(info["works"]) != 0))
+                if terminated or truncated:
+                    break
+            out["cost"][ep] = cost
+            out["terminated"][ep] = bool(terminated)
+            for k, v in counts.items():
+                out[k][ep] = v
+    finally:
+        env.close()
+    name = getattr(policy, "name", None) or type(policy).__name__
+    return EpisodeStats(seeds=seed + np.arange(n_episodes, dtype=np.int64), policy=str(name),
+                        env=env_name, env_kwargs=kwargs, **out)
+
+
+def bootstrap_ci(values: Any, confidence_level: float = 0.95, n_resamples: int = 9999,
+                 seed: int = 0) -> tuple[float, float]:
+    """Bootstrap CI of the mean (``scipy.stats.bootstrap``, BCa, seeded ``rng``).
+
+    Constant data give ``(v, v)`` exactly; fewer than 2 values give ``(nan, nan)``; a
+    non-finite BCa interval (degenerate resamples) falls back to the percentile method.
+    """
+    x = np.asarray(values, float).ravel()
+    if not 0.0 < confidence_level < 1.0:
+        raise ValueError(f"confidence_level={confidence_level!r} is invalid: must be in (0, 1)")
+    n_resamples = _check_int("n_resamples", n_resamples, 1)
+    seed = _check_int("seed", seed, 0)
+    if x.size < 2:
+        return math.nan, math.nan
+    if np.all(x == x[0]):
+        return float(x[0]), float(x[0])
+    for method in ("BCa", "percentile"):
+        res = sps.bootstrap((x,), np.mean, n_resamples=n_resamples, confidence_level=confidence_level,
+                            method=method, rng=np.random.default_rng(seed), vectorized=True)
+        lo, hi = float(res.confidence_interval.low), float(res.confidence_interval.high)
+        if math.isfinite(lo) and math.isfinite(hi):
+            return lo, hi
+    return math.nan, math.nan
+
+
+def _se(x: np.ndarray) -> float:
+    return float(np.std(x, ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
+
+
+def summarize(stats: EpisodeStats, confidence_level: float = 0.95, n_resamples: int = 9999,
+              seed: int = 0) -> dict[str, Any]:
+    """Mean cost, its standard error and bootstrap CI (``ci_low``, ``ci_high``), and the means
+    of the other statistics (``terminated_fraction`` for the terminated flag)."""
+    if not isinstance(stats, EpisodeStats):
+        raise TypeError(f"stats={stats!r} is invalid: must be an EpisodeStats")
+    cost = np.asarray(stats.cost, float)
+    lo, hi = bootstrap_ci(cost, confidence_level, n_resamples, seed)
+    out: dict[str, Any] = {"policy": stats.policy, "n_episodes": len(stats),
+                           "mean_cost": float(cost.mean()), "se_cost": _se(cost),
+                           "ci_low": lo, "ci_high": hi, "confidence_level": confidence_level}
+    for m in METRICS[1:-1]:
+        out[f"mean_{m}"] = float(np.mean(getattr(stats, m)))
+    out["terminated_fraction"] = float(np.mean(stats.terminated))
+    return out
+
+
+def paired_difference(stats_a: EpisodeStats, stats_b: EpisodeStats, metric: str = "cost",
+                      confidence_level: float = 0.95, n_resamples: int = 9999,
+                      seed: int = 0) -> dict[str, Any]:
+    """Per-seed differences ``a - b`` of ``metric``: mean, standard error, bootstrap CI.
+
+    Raises ValueError unless both were evaluated on the same seeds in the same order."""
+    if not isinstance(stats_a, EpisodeStats) or not isinstance(stats_b, EpisodeStats):
+        raise TypeError("stats_a and stats_b must be EpisodeStats")
+    if metric not in METRICS:
+        raise ValueError(f"metric={metric!r} is invalid: must be one of {list(METRICS)}")
+    if stats_a.seeds.shape != stats_b.seeds.shape or not np.array_equal(stats_a.seeds, stats_b.seeds):
+        raise ValueError(f"the seeds differ ({stats_a.seeds.tolist()} vs {stats_b.seeds.tolist()}): "
+                         f"paired differences need the same seeds in the same order")
+    d = np.asarray(getattr(stats_a, metric), float) - np.asarray(getattr(stats_b, metric), float)
+    lo, hi = bootstrap_ci(d, confidence_level, n_resamples, seed)
+    return {"metric": metric, "n_episodes": int(d.size), "mean": float(d.mean()), "se": _se(d),
+            "ci_low": lo, "ci_high": hi, "confidence_level": confidence_level,
+            "differences": d}
+
+
+__all__ = ["EpisodeStats", "evaluate_policy_episodes", "summarize", "paired_difference",
+           "bootstrap_ci", "METRICS"]

@@ -1,0 +1,346 @@
+"""Heuristic maintenance policies for :class:`tunnelgym.env.TunnelMaintenanceEnv`.
+
+Every policy has Stable-Baselines3's interface::
+
+    policy = make_heuristic("practice-rules", env)            # or PracticeRules.for_env(env)
+    actions, state = policy.predict(obs, action_masks=env.unwrapped.action_masks())
+
+and sees only what a learnt policy sees: the flat observation (shape ``(9 n + 1,)``, or a batch
+``(k, 9 n + 1)``) and, optionally, the flat sb3-contrib action mask (``n (L + 3)`` entries, or a
+batch). Features are decoded by name from :data:`tunnelgym.env.FEATURES` and converted to
+physical units with :data:`tunnelgym.env.FEATURE_SCALE` (chord offset and depth in mm).
+
+Each policy's parameters are plain floats (``policy.params``; ``type(policy).PARAMS`` gives
+their defaults and ranges) so an optimiser can search them. Common to all:
+
+* a masked works choice is never made: a rule that wants grouting but finds it masked falls
+  back to shimming if it also wants shimming and shimming is allowed, otherwise "none";
+* at most ``capacity`` works (default 2, the default scenario's monthly capacity) are
+  requested, ranked by the policy's priority (measured 10 m-chord offset, largest first, then
+  lower section index; :class:`PreventiveGrouting` ranks by measured depth). The env still
+  enforces its own capacity;
+* a masked speed level is replaced by the nearest allowed more restrictive level (else the
+  nearest allowed less restrictive one). The env's masks allow every speed level.
+
+Speed levels are indices (0 = line speed, 1..L-1 the restrictions; 60, 45, 25 km/h in the
+default scenario); rules that name a level beyond ``L - 1`` are clipped to ``L - 1``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+
+from tunnelgym.env import FEATURE_SCALE, FEATURES, SINCE_GROUTING_SCALE_MONTHS, WORKS_GROUT, WORKS_NONE, WORKS_SHIM
+
+FEATURE_NAMES: tuple[str, ...] = tuple(f[0] for f in FEATURES)
+N_FEATURES = len(FEATURE_NAMES)
+N_WORKS = 3
+_FEATURE_INDEX = {name: k for k, name in enumerate(FEATURE_NAMES)}
+
+#: parameter name -> (default, low, high, integer-valued)
+ParamSpec = dict[str, tuple[float, float, float, bool]]
+
+
+def _mm(feature: str, values: np.ndarray) -> np.ndarray:
+    """A scaled length feature back in mm."""
+    return values * (FEATURE_SCALE[feature] * 1000.0)
+
+
+class HeuristicPolicy:
+    """Base class: parameter validation, observation decoding, masks, ranking, batching.
+
+    Subclasses set :attr:`PARAMS` and implement :meth:`_rule`, which takes the decoded features
+    of one observation (``name -> (n,)`` arrays, in the env's scaled units) and the current
+    speed levels and returns ``(speed_level, want_shim, want_grout)``.
+    """
+
+    name: ClassVar[str] = "heuristic"
+    PARAMS: ClassVar[ParamSpec] = {}
+    _CAPACITY: ClassVar[ParamSpec] = {"capacity": (2.0, 0.0, 1000.0, True)}
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space, **params: float) -> None:
+        if not isinstance(action_space, spaces.MultiDiscrete) or action_space.nvec.ndim != 1 \
+                or action_space.nvec.size % 2 or action_space.nvec.size == 0:
+            raise ValueError(f"action_space={action_space!r} is invalid: must be MultiDiscrete([L, 3] * n)")
+        nvec = np.asarray(action_space.nvec, np.int64)
+        n = nvec.size // 2
+        levels = nvec[0::2]
+        if np.any(levels != levels[0]) or levels[0] < 1 or np.any(nvec[1::2] != N_WORKS):
+            raise ValueError(f"action_space={action_space!r} is invalid: must be MultiDiscrete([L, 3] * n)")
+        if not isinstance(observation_space, spaces.Box) or observation_space.shape != (N_FEATURES * n + 1,):
+            raise ValueError(f"observation_space={observation_space!r} is invalid: must be the flat Box of "
+                             f"shape ({N_FEATURES * n + 1},) for {n} sections (make the env with "
+                             f"observation='flat')")
+        self.observation_space = observation_space
+        self.action_space = action_space
+        self.n_sections = int(n)
+        self.n_levels = int(levels[0])
+        self.params = self._validate(params)
+
+    @classmethod
+    def for_env(cls, env: Any, **params: float) -> "HeuristicPolicy":
+        """Build the policy from an env's (or a wrapped env's) spaces."""
+        return cls(env.observation_space, env.action_space, **params)
+
+    @classmethod
+    def param_specs(cls) -> ParamSpec:
+        return {**cls.PARAMS, **cls._CAPACITY}
+
+    @classmethod
+    def _validate(cls, params: dict[str, Any]) -> dict[str, float]:
+        specs = cls.param_specs()
+        unknown = sorted(set(params) - set(specs))
+        if unknown:
+            raise ValueError(f"{cls.__name__}: unknown parameter(s) {unknown}: allowed are {sorted(specs)}")
+        out: dict[str, float] = {}
+        for key, (default, low, high, integer) in specs.items():
+            v = params.get(key, default)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{cls.__name__}: {key}={v!r} is invalid: must be a number")
+            v = float(v)
+            if not math.isfinite(v) or not low <= v <= high:
+                raise ValueError(f"{cls.__name__}: {key}={v!r} is out of range: must be >= {low} and <= {high}")
+            if integer and v != round(v):
+                raise ValueError(f"{cls.__name__}: {key}={v!r} is invalid: must be a whole number")
+            out[key] = v
+        cls._check_params(out)
+        return out
+
+    @classmethod
+    def _check_params(cls, p: dict[str, float]) -> None:
+        """Cross-parameter checks (raise ValueError)."""
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v:g}" for k, v in self.params.items())
+        return f"{type(self).__name__}({args})"
+
+    # ------------------------------------------------------------------ SB3 interface
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True, action_masks: Any = None) -> tuple[np.ndarray, Any]:
+        """Actions for one flat observation ``(9 n + 1,)`` or a batch ``(k, 9 n + 1)``.
+
+        ``action_masks``: ``None``, a flat mask ``(n (L + 3),)`` (broadcast over a batch) or a
+        batch ``(k, n (L + 3))``. Returns ``(actions, state)`` with actions of shape ``(2 n,)``
+        or ``(k, 2 n)`` (int64); the policies are stateless, ``state`` is returned unchanged.
+        """
+        obs = np.asarray(observation, dtype=float)
+        width = N_FEATURES * self.n_sections + 1
+        single = obs.ndim == 1
+        if obs.ndim not in (1, 2) or obs.shape[-1] != width:
+            raise ValueError(f"observation has shape {obs.shape}: must be ({width},) or (k, {width})")
+        batch = obs[None, :] if single else obs
+        k = batch.shape[0]
+        mwidth = self.n_sections * (self.n_levels + N_WORKS)
+        if action_masks is None:
+            masks = np.ones((k, mwidth), bool)
+        else:
+            m = np.asarray(action_masks, dtype=bool)
+            if m.shape == (mwidth,):
+                masks = np.broadcast_to(m, (k, mwidth))
+            elif m.shape == (k, mwidth):
+                masks = m
+            else:
+                raise ValueError(f"action_masks has shape {m.shape}: must be ({mwidth},) or ({k}, {mwidth})")
+        actions = np.stack([self._act_one(batch[i], masks[i]) for i in range(k)])
+        return (actions[0] if single else actions), state
+
+    def __call__(self, observation: Any, action_masks: Any = None) -> np.ndarray:
+        return self.predict(observation, action_masks=action_masks)[0]
+
+    # ------------------------------------------------------------------ internals
+    def decode(self, observation: np.ndarray) -> tuple[dict[str, np.ndarray], float]:
+        """Features of one flat observation by name (``(n,)`` each) and the time left."""
+        table = np.asarray(observation, float)[:-1].reshape(self.n_sections, N_FEATURES)
+        return {name: table[:, k] for name, k in _FEATURE_INDEX.items()}, float(observation[-1])
+
+    def current_levels(self, feats: dict[str, np.ndarray]) -> np.ndarray:
+        return np.clip(np.rint(feats["speed_level"] * max(1, self.n_levels - 1)), 0,
+                       self.n_levels - 1).astype(np.int64)
+
+    def _priority(self, feats: dict[str, np.ndarray]) -> np.ndarray:
+        return feats["chord_offset"]
+
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float,
+              levels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _act_one(self, obs: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        n, L = self.n_sections, self.n_levels
+        feats, time_left = self.decode(obs)
+        speed, want_shim, want_grout = self._rule(feats, time_left, self.current_levels(feats))
+        speed = np.clip(np.asarray(speed, np.int64), 0, L - 1)
+        m = mask.reshape(n, L + N_WORKS)
+        speed_ok, shim_ok, grout_ok = m[:, :L], m[:, L + WORKS_SHIM], m[:, L + WORKS_GROUT]
+        for i in range(n):
+            if not speed_ok[i, speed[i]]:
+                allowed = np.flatnonzero(speed_ok[i])
+                if allowed.size:
+                    up = allowed[allowed > speed[i]]
+                    speed[i] = up[0] if up.size else allowed[-1]
+        works = np.full(n, WORKS_NONE, np.int64)
+        grout = np.asarray(want_grout, bool) & grout_ok
+        shim = np.asarray(want_shim, bool) & shim_ok & ~grout
+        works[grout] = WORKS_GROUT
+        works[shim] = WORKS_SHIM
+        req = np.flatnonzero(works != WORKS_NONE)
+        cap = int(self.params["capacity"])
+        if req.size > cap:
+            prio = self._priority(feats)
+            order = sorted(req.tolist(), key=lambda i: (-prio[i], i))
+            works[order[cap:]] = WORKS_NONE
+        out = np.empty(2 * n, np.int64)
+        out[0::2] = speed
+        out[1::2] = works
+        return out
+
+
+class DoNothing(HeuristicPolicy):
+    """Line speed everywhere, no works."""
+
+    name = "do-nothing"
+    PARAMS: ClassVar[ParamSpec] = {}
+
+    def _rule(self, feats, time_left, levels):
+        n = self.n_sections
+        return np.zeros(n, np.int64), np.zeros(n, bool), np.zeros(n, bool)
+
+
+class SpeedRestrictionOnExceedance(HeuristicPolicy):
+    """Speed restrictions driven by the last indices, no works.
+
+    Let ``r = max(car_body_acc, wheel_unloading, derailment_coefficient)`` of a section (each
+    already divided by its limit, judged at the section's current speed). If ``r > fraction``
+    the section is restricted one level further than its current level (one level a month,
+    up to ``L - 1``); if ``r < fraction * lift_ratio`` it returns to line speed; in between it
+    keeps its level (hysteresis, so a restriction that works is not lifted at once).
+    """
+
+    name = "speed-restriction"
+    PARAMS: ClassVar[ParamSpec] = {"fraction": (0.8, 1e-6, 50.0, False),
+                                   "lift_ratio": (0.8, 0.0, 1.0, False)}
+
+    def _rule(self, feats, time_left, levels):
+        p = self.params
+        r = np.maximum.reduce([feats["car_body_acc"], feats["wheel_unloading"],
+                               feats["derailment_coefficient"]])
+        speed = levels.copy()
+        speed[r > p["fraction"]] = np.minimum(levels[r > p["fraction"]] + 1, self.n_levels - 1)
+        speed[r < p["fraction"] * p["lift_ratio"]] = 0
+        n = self.n_sections
+        return speed, np.zeros(n, bool), np.zeros(n, bool)
+
+
+class ThresholdMaintenance(HeuristicPolicy):
+    """Works on measured thresholds, always line speed.
+
+    Shim where the measured 10 m-chord offset exceeds ``shim_chord_mm``; grout where the
+    measured depth exceeds ``grout_depth_mm`` or the shim reserve (``shim_reserve`` feature x
+    ``shim_reserve_mm``, the full reserve) is below ``grout_reserve_mm``. Grouting is preferred
+    when both are wanted; if it is masked the section is shimmed when that is wanted and allowed.
+    """
+
+    name = "threshold-maintenance"
+    PARAMS: ClassVar[ParamSpec] = {"shim_chord_mm": (6.0, 0.0, 500.0, False),
+                                   "grout_depth_mm": (20.0, 0.0, 2500.0, False),
+                                   "grout_reserve_mm": (10.0, 0.0, 1000.0, False),
+                                   "shim_reserve_mm": (30.0, 1e-6, 1000.0, False)}
+
+    @classmethod
+    def _check_params(cls, p):
+        if p["grout_reserve_mm"] > p["shim_reserve_mm"]:
+            raise ValueError(f"{cls.__name__}: grout_reserve_mm={p['grout_reserve_mm']:g} must be <= "
+                             f"shim_reserve_mm={p['shim_reserve_mm']:g}")
+
+    def _rule(self, feats, time_left, levels):
+        p = self.params
+        chord = _mm("chord_offset", feats["chord_offset"])
+        depth = _mm("depth", feats["depth"])
+        reserve = feats["shim_reserve"] * p["shim_reserve_mm"]
+        want_shim = chord > p["shim_chord_mm"]
+        want_grout = (depth > p["grout_depth_mm"]) | (reserve < p["grout_reserve_mm"])
+        return np.zeros(self.n_sections, np.int64), want_shim, want_grout
+
+
+class PreventiveGrouting(HeuristicPolicy):
+    """Grouting on a fixed schedule, always line speed, no shimming.
+
+    A section is due when the months since its last grouting (``since_grouting`` x 120; a
+    section never grouted reads 120) reach ``interval_months`` and its measured depth is at
+    least ``min_depth_mm`` (so a flat section is not grouted for nothing at the start). Due
+    sections are ranked deepest first (measured depth), at most ``capacity`` a month.
+    ``interval_months`` is at most 120, the feature's cap.
+    """
+
+    name = "preventive-grouting"
+    PARAMS: ClassVar[ParamSpec] = {"interval_months": (24.0, 1.0, SINCE_GROUTING_SCALE_MONTHS, False),
+                                   "min_depth_mm": (5.0, 0.0, 2500.0, False)}
+
+    def _priority(self, feats):
+        return feats["depth"]
+
+    def _rule(self, feats, time_left, levels):
+        p = self.params
+        months = feats["since_grouting"] * SINCE_GROUTING_SCALE_MONTHS
+        # the feature is float32: allow for its rounding at the interval
+        due = months >= p["interval_months"] - 1e-3
+        want_grout = due & (_mm("depth", feats["depth"]) >= p["min_depth_mm"])
+        n = self.n_sections
+        return np.zeros(n, np.int64), np.zeros(n, bool), want_grout
+
+
+class PracticeRules(HeuristicPolicy):
+    """Maintenance practice: shim at 6 mm measured 10 m-chord offset; restrict to speed level 1 /
+    2 / 3 (60 / 45 / 25 km/h in the default scenario) when the chord offset exceeds 12 / 20 /
+    24 mm (line speed below 12 mm); grout when the shim reserve (``shim_reserve`` feature x
+    ``shim_reserve_mm``) falls below ``grout_reserve_mm`` (10 mm). Grouting is preferred; if it
+    is masked, the section is shimmed when that is wanted and allowed.
+    """
+
+    name = "practice-rules"
+    PARAMS: ClassVar[ParamSpec] = {"shim_chord_mm": (6.0, 0.0, 500.0, False),
+                                   "level1_chord_mm": (12.0, 0.0, 500.0, False),
+                                   "level2_chord_mm": (20.0, 0.0, 500.0, False),
+                                   "level3_chord_mm": (24.0, 0.0, 500.0, False),
+                                   "grout_reserve_mm": (10.0, 0.0, 1000.0, False),
+                                   "shim_reserve_mm": (30.0, 1e-6, 1000.0, False)}
+
+    @classmethod
+    def _check_params(cls, p):
+        if not p["level1_chord_mm"] <= p["level2_chord_mm"] <= p["level3_chord_mm"]:
+            raise ValueError(f"{cls.__name__}: level1_chord_mm <= level2_chord_mm <= level3_chord_mm "
+                             f"must hold (got {p['level1_chord_mm']:g}, {p['level2_chord_mm']:g}, "
+                             f"{p['level3_chord_mm']:g})")
+        if p["grout_reserve_mm"] > p["shim_reserve_mm"]:
+            raise ValueError(f"{cls.__name__}: grout_reserve_mm={p['grout_reserve_mm']:g} must be <= "
+                             f"shim_reserve_mm={p['shim_reserve_mm']:g}")
+
+    def _rule(self, feats, time_left, levels):
+        p = self.params
+        chord = _mm("chord_offset", feats["chord_offset"])
+        speed = ((chord > p["level1_chord_mm"]).astype(np.int64) + (chord > p["level2_chord_mm"])
+                 + (chord > p["level3_chord_mm"]))
+        reserve = feats["shim_reserve"] * p["shim_reserve_mm"]
+        return speed, chord > p["shim_chord_mm"], reserve < p["grout_reserve_mm"]
+
+
+HEURISTICS: dict[str, type[HeuristicPolicy]] = {
+    cls.name: cls for cls in (DoNothing, SpeedRestrictionOnExceedance, ThresholdMaintenance,
+                              PreventiveGrouting, PracticeRules)
+}
+
+
+def make_heuristic(name: str, env: Any, **params: float) -> HeuristicPolicy:
+    """The heuristic registered as ``name`` (see :data:`HEURISTICS`) for ``env``'s spaces."""
+    try:
+        cls = HEURISTICS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown heuristic {name!r}: must be one of {sorted(HEURISTICS)}") from None
+    return cls.for_env(env, **params)
+
+
+__all__ = ["HeuristicPolicy", "DoNothing", "SpeedRestrictionOnExceedance", "ThresholdMaintenance",
+           "PreventiveGrouting", "PracticeRules", "HEURISTICS", "make_heuristic", "FEATURE_NAMES"]

@@ -1,0 +1,179 @@
+"""Episode evaluation: reproducible, paired by seed, bootstrap summaries, argument errors."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tunnelgym  # noqa: F401  (registers the ids)
+from agents.evaluation import (EpisodeStats, bootstrap_ci, evaluate_policy_episodes,
+                               paired_difference, summarize)
+from agents.heuristics import DoNothing, PracticeRules, ThresholdMaintenance
+
+ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v0"
+KW = {"horizon_months": 12}
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make(ENV_ID, **KW)
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def do_nothing_stats(env):
+    return evaluate_policy_episodes(DoNothing.for_env(env), ENV_ID, 4, seed=0, env_kwargs=KW)
+
+
+@pytest.fixture(scope="module")
+def busy_stats(env):
+    pol = ThresholdMaintenance.for_env(env, shim_chord_mm=2.0)
+    return evaluate_policy_episodes(pol, ENV_ID, 8, seed=0, env_kwargs=KW)
+
+
+def test_same_seed_same_statistics(env, do_nothing_stats):
+    again = evaluate_policy_episodes(DoNothing.for_env(env), ENV_ID, 4, seed=0, env_kwargs=KW)
+    assert do_nothing_stats.seeds.tolist() == [0, 1, 2, 3]
+    for a, b in zip(do_nothing_stats.rows(), again.rows()):
+        assert a == b
+    assert np.all(do_nothing_stats.cost > 0)
+    assert np.all(do_nothing_stats.steps[~do_nothing_stats.terminated] == 12)
+
+
+def hand_roll(env, pol, seed):
+    """The statistics of one episode, collected by a plain loop over the env."""
+    sf = env.unwrapped.scenario.safety
+    obs, _ = env.reset(seed=seed)
+    got = dict(cost=0.0, comfort_exceedances=0, safety_incidents=0, restricted_section_months=0,
+               works=0, steps=0)
+    done = term = False
+    while not done:
+        a, _ = pol.predict(obs, action_masks=env.unwrapped.action_masks())
+        obs, r, term, trunc, info = env.step(a)
+        got["cost"] -= r
+        got["comfort_exceedances"] += int((info["indices"]["car_body_acc"] > sf.car_body_acc_limit_m_s2).sum())
+        got["safety_incidents"] += len(info["incidents"])
+        got["restricted_section_months"] += int((info["speed_kmh"] < 80.0).sum())
+        got["works"] += int((info["works"] != 0).sum())
+        got["steps"] += 1
+        done = term or trunc
+    got["terminated"] = bool(term)
+    return got
+
+
+def assert_row_matches(row, got):
+    assert row["cost"] == pytest.approx(got.pop("cost"), rel=1e-12)
+    assert {k: row[k] for k in got} == got
+
+
+def test_matches_a_hand_rolled_loop(env, busy_stats):
+    """Every statistic of episode 1 equals what a plain loop over the env collects."""
+    pol = ThresholdMaintenance.for_env(env, shim_chord_mm=2.0)
+    row = busy_stats.rows()[1]
+    assert row["seed"] == 1
+    assert_row_matches(row, hand_roll(env, pol, 1))
+    assert busy_stats.works.sum() > 0
+
+
+def test_incidents_and_comfort_counted():
+    """Soft clay, seed 26: a safety incident ends the episode early; seed 27: comfort only."""
+    kw = {"horizon_months": 12, "scenario": "soft_clay"}
+    e = gym.make(ENV_ID, **kw)
+    pol = DoNothing.for_env(e)
+    st = evaluate_policy_episodes(pol, ENV_ID, 2, seed=26, env_kwargs=kw)
+    assert st.safety_incidents[0] > 0 and st.terminated.tolist() == [True, False]
+    assert st.steps[0] < 12 and st.comfort_exceedances.sum() > 0
+    for i, row in enumerate(st.rows()):
+        assert_row_matches(row, hand_roll(e, pol, 26 + i))
+    e.close()
+
+
+def test_restrictions_counted(env):
+    pol = PracticeRules.for_env(env, level1_chord_mm=0.0, level2_chord_mm=0.0, level3_chord_mm=0.0)
+    st = evaluate_policy_episodes(pol, ENV_ID, 2, seed=5, env_kwargs=KW)
+    assert st.restricted_section_months.tolist() == (4 * st.steps).tolist()
+
+
+def test_paired_difference_with_itself_is_zero(do_nothing_stats):
+    d = paired_difference(do_nothing_stats, do_nothing_stats)
+    assert d["mean"] == 0.0 and (d["ci_low"], d["ci_high"]) == (0.0, 0.0)
+    assert np.all(d["differences"] == 0.0)
+
+
+def test_paired_difference_sign_and_seeds(env, do_nothing_stats, busy_stats):
+    dn8 = evaluate_policy_episodes(DoNothing.for_env(env), ENV_ID, 8, seed=0, env_kwargs=KW)
+    d = paired_difference(busy_stats, dn8, metric="works")
+    assert d["mean"] == pytest.approx(busy_stats.works.mean()) and d["ci_low"] <= d["mean"] <= d["ci_high"]
+    with pytest.raises(ValueError, match="seeds differ"):
+        paired_difference(busy_stats, do_nothing_stats)
+    shifted = evaluate_policy_episodes(DoNothing.for_env(env), ENV_ID, 4, seed=1, env_kwargs=KW)
+    with pytest.raises(ValueError, match="seeds differ"):
+        paired_difference(shifted, do_nothing_stats)
+    with pytest.raises(ValueError, match="metric"):
+        paired_difference(do_nothing_stats, do_nothing_stats, metric="reward")
+
+
+def test_summary_and_bootstrap_ci(busy_stats):
+    s = summarize(busy_stats, seed=0)
+    assert s["n_episodes"] == 8 and s["mean_cost"] == pytest.approx(busy_stats.cost.mean())
+    assert s["se_cost"] == pytest.approx(busy_stats.cost.std(ddof=1) / np.sqrt(8))
+    assert s["ci_low"] <= s["mean_cost"] <= s["ci_high"]
+    assert s["mean_works"] == pytest.approx(busy_stats.works.mean())
+    assert summarize(busy_stats, seed=0) == s                              # seeded
+    rng = np.random.default_rng(0)
+    x = rng.gamma(2.0, 3.0, 40)
+    lo, hi = bootstrap_ci(x, seed=1)
+    assert lo < x.mean() < hi
+    assert bootstrap_ci(x, seed=1) == (lo, hi)
+    lo50, hi50 = bootstrap_ci(x, confidence_level=0.5, seed=1)
+    assert lo < lo50 < hi50 < hi
+    assert bootstrap_ci([2.5] * 5) == (2.5, 2.5)
+    assert all(np.isnan(bootstrap_ci([1.0])))
+
+
+def test_action_masks_passed_only_when_accepted(env):
+    calls = []
+
+    class WithMasks:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True, action_masks=None):
+            calls.append(("masks", action_masks is not None))
+            return np.zeros(8, np.int64), state
+
+    class WithoutMasks:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            calls.append(("plain", True))
+            return np.zeros((1, 8), np.int64), state                    # a batch of one is accepted
+
+    def factory(**kw):
+        return gym.make(ENV_ID, **kw)
+
+    evaluate_policy_episodes(WithMasks(), factory, 1, seed=0, env_kwargs={"horizon_months": 3})
+    evaluate_policy_episodes(WithoutMasks(), ENV_ID, 1, seed=0, env_kwargs={"horizon_months": 3})
+    assert calls == [("masks", True)] * 3 + [("plain", True)] * 3
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    ({"n_episodes": 0}, ValueError, "n_episodes"),
+    ({"n_episodes": 1.5}, ValueError, "n_episodes"),
+    ({"seed": -1}, ValueError, "seed"),
+    ({"env_kwargs": [1]}, TypeError, "env_kwargs"),
+    ({"env_id_or_factory": 3}, TypeError, "env_id_or_factory"),
+    ({"policy": object()}, TypeError, "predict"),
+])
+def test_bad_arguments(env, kwargs, exc, match):
+    args = {"policy": DoNothing.for_env(env), "env_id_or_factory": ENV_ID, "n_episodes": 1, "seed": 0,
+            "env_kwargs": KW, **kwargs}
+    with pytest.raises(exc, match=match):
+        evaluate_policy_episodes(**args)
+
+
+def test_bad_summary_arguments(busy_stats):
+    with pytest.raises(TypeError, match="EpisodeStats"):
+        summarize({"cost": [1.0]})
+    with pytest.raises(ValueError, match="confidence_level"):
+        summarize(busy_stats, confidence_level=1.5)
+    with pytest.raises(ValueError, match="n_resamples"):
+        bootstrap_ci([1.0, 2.0], n_resamples=0)
+    assert isinstance(busy_stats, EpisodeStats) and len(busy_stats) == 8
