@@ -302,7 +302,8 @@ def _cmd_params(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------- registry
-from . import cli_sweeps as _sweeps  # noqa: E402  (light module: heavy imports are lazy)
+from . import cli_agents as _agents  # noqa: E402  (light module: heavy imports are lazy)
+from . import cli_sweeps as _sweeps  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -333,6 +334,9 @@ COMMANDS: dict[str, Command] = {
     "surface": Command(
         help=_sweeps.SURFACE_HELP, add_arguments=_sweeps.add_surface_arguments,
         run=_sweeps.run_surface, description=_sweeps.SURFACE_DESCRIPTION),
+    "evaluate": Command(
+        help=_agents.EVALUATE_HELP, add_arguments=_agents.add_evaluate_arguments,
+        run=_agents.run_evaluate, description=_agents.EVALUATE_DESCRIPTION),
 }
 
 

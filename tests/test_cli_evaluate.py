@@ -1,0 +1,52 @@
+"""tunnelgym evaluate: JSON fields, paired difference, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from agents.evaluation import evaluate_policy_episodes, summarize
+from agents.heuristics import make_heuristic
+from tunnelgym.cli import main
+
+ARGS = ["evaluate", "--episodes", "3", "--horizon-months", "6", "--seed", "4"]
+
+
+def test_json_matches_the_harness(capsys):
+    assert main(ARGS + ["--policy", "threshold-maintenance", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("policy", "mean_cost", "ci_low", "ci_high", "mean_safety_incidents",
+                "mean_comfort_exceedances", "mean_works"):
+        assert key in out
+    import gymnasium as gym
+
+    env_id = "tunnelgym/TunnelMaintenanceSmall-v0"
+    kw = {"horizon_months": 6, "max_episode_steps": 6}
+    pol = make_heuristic("threshold-maintenance", gym.make(env_id, **kw))
+    ref = summarize(evaluate_policy_episodes(pol, env_id, 3, 4, env_kwargs=kw), seed=4)
+    assert out["mean_cost"] == ref["mean_cost"]
+    assert out["ci_low"] <= out["mean_cost"] <= out["ci_high"]
+
+
+def test_against_itself_is_zero(capsys):
+    assert main(ARGS + ["--policy", "do-nothing", "--against", "do-nothing", "--json"]) == 0
+    a = json.loads(capsys.readouterr().out)["against"]
+    assert a["mean_difference"] == 0.0 and a["ci_low"] == 0.0 and a["ci_high"] == 0.0
+
+
+def test_table_output(capsys):
+    assert main(ARGS + ["--policy", "practice-rules"]) == 0
+    text = capsys.readouterr().out
+    assert "mean cost" in text and "95 % CI" in text and np.isfinite(len(text))
+
+
+def test_errors(capsys):
+    assert main(ARGS + ["--policy", "nope"]) == 2
+    assert "unknown heuristic 'nope'" in capsys.readouterr().err
+    assert main(ARGS + ["--policy", "do-nothing", "--env", "tunnelgym/Nope-v0"]) == 2
+    assert "is not a registered id" in capsys.readouterr().err
+    assert main(["evaluate", "--policy", "do-nothing", "--episodes", "0"]) == 2
+    assert main(["evaluate", "--policy", "do-nothing", "--scenario", "no_such_file.yaml",
+                 "--episodes", "1"]) == 2
+    assert "scenario='no_such_file.yaml' is invalid" in capsys.readouterr().err

@@ -1,0 +1,120 @@
+"""``tunnelgym evaluate``: a maintenance policy over many episodes on fixed seeds.
+
+The policies live in :mod:`agents` (imported when the command runs; the import direction
+agents -> tunnelgym -> solver holds for every module the environments load).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+EVALUATE_HELP = "evaluate a maintenance policy over many episodes (mean cost with a 95 %% CI)"
+EVALUATE_DESCRIPTION = (
+    "Run a heuristic maintenance policy on a tunnelgym environment for N episodes with reset "
+    "seeds S, S+1, ..., S+N-1 (the same seeds for every policy, so differences are paired) and "
+    "print the mean total cost (reward unit of the scenario, million CNY by default) with its "
+    "standard error and 95 % bootstrap confidence interval, comfort exceedances and safety "
+    "incidents per episode, restricted section-months and works. With --against, also the mean "
+    "paired difference to another policy with its 95 % CI.")
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be >= 0")
+    return v
+
+
+def _pos_int(text: str) -> int:
+    v = _nonneg_int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be >= 1")
+    return v
+
+
+def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--policy", required=True, metavar="NAME",
+                   help="heuristic: do-nothing, speed-restriction, threshold-maintenance, "
+                        "preventive-grouting, practice-rules")
+    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v0", metavar="ID",
+                   help="environment id (default: %(default)s)")
+    p.add_argument("--episodes", type=_pos_int, default=100, metavar="N",
+                   help="number of episodes (default: %(default)s)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S",
+                   help="first reset seed, >= 0 (default: %(default)s)")
+    p.add_argument("--horizon-months", type=_pos_int, default=None, metavar="M",
+                   help="episode length in months (default: the id's, 120)")
+    p.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
+                   help="scenario preset or YAML file (default: the env's default)")
+    p.add_argument("--against", default=None, metavar="NAME",
+                   help="also evaluate this policy on the same seeds and report the paired "
+                        "difference (policy - against)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _evaluate(name: str, env_id: str, kw: dict[str, Any], episodes: int, seed: int):
+    import gymnasium as gym
+
+    from agents.evaluation import evaluate_policy_episodes
+    from agents.heuristics import make_heuristic
+
+    probe = gym.make(env_id, **kw)
+    try:
+        policy = make_heuristic(name, probe)
+    finally:
+        probe.close()
+    return evaluate_policy_episodes(policy, env_id, episodes, seed, env_kwargs=kw)
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+
+    import tunnelgym  # noqa: F401  (registers the ids)
+    from agents.evaluation import paired_difference, summarize
+
+    if args.env not in gym.registry:
+        ids = sorted(i for i in gym.registry if i.startswith("tunnelgym/"))
+        raise ValueError(f"--env {args.env!r} is not a registered id: must be one of {ids}")
+    kw: dict[str, Any] = {}
+    if args.horizon_months is not None:
+        kw["horizon_months"] = args.horizon_months
+        kw["max_episode_steps"] = args.horizon_months
+    if args.scenario is not None:
+        kw["scenario"] = args.scenario
+    stats = _evaluate(args.policy, args.env, kw, args.episodes, args.seed)
+    out = summarize(stats, seed=args.seed)
+    out.update(policy=args.policy, env=args.env, seed=args.seed)
+    if args.against is not None:
+        base = _evaluate(args.against, args.env, kw, args.episodes, args.seed)
+        d = paired_difference(stats, base, seed=args.seed)
+        out["against"] = {"policy": args.against, "mean_cost": summarize(base, seed=args.seed)["mean_cost"],
+                          "mean_difference": d["mean"], "ci_low": d["ci_low"], "ci_high": d["ci_high"]}
+    if args.json:
+        from .cli import _json_safe
+
+        print(json.dumps(_json_safe(out)))
+        return 0
+    rows = [("policy", out["policy"]), ("env", out["env"]),
+            ("episodes (seeds)", f"{out['n_episodes']} ({args.seed}..{args.seed + args.episodes - 1})"),
+            ("mean cost", f"{out['mean_cost']:.4g} +- {out['se_cost']:.2g} (SE), 95 % CI "
+                          f"[{out['ci_low']:.4g}, {out['ci_high']:.4g}]"),
+            ("comfort exceedances / episode", f"{out['mean_comfort_exceedances']:.3g}"),
+            ("safety incidents / episode", f"{out['mean_safety_incidents']:.3g}"),
+            ("restricted section-months / episode", f"{out['mean_restricted_section_months']:.3g}"),
+            ("works / episode", f"{out['mean_works']:.3g}"),
+            ("episodes ended by an incident", f"{100 * out['terminated_fraction']:.0f} %")]
+    if "against" in out:
+        a = out["against"]
+        rows.append((f"paired difference vs {a['policy']}",
+                     f"{a['mean_difference']:.4g}, 95 % CI [{a['ci_low']:.4g}, {a['ci_high']:.4g}]"))
+    w = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        sys.stdout.write(f"{k:<{w}}  {v}\n")
+    sys.stdout.write("(costs in the scenario's reward unit, million CNY by default)\n")
+    return 0
