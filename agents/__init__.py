@@ -3,7 +3,9 @@
 from .evaluation import EpisodeStats, evaluate_policy_episodes, paired_difference, summarize
 from .heuristics import (HEURISTICS, DoNothing, HeuristicPolicy, PracticeRules, PreventiveGrouting,
                          SpeedRestrictionOnExceedance, ThresholdMaintenance, make_heuristic)
+from .optimise import OptimisationResult, evaluate_params, optimise_heuristic
 
 __all__ = ["HEURISTICS", "DoNothing", "HeuristicPolicy", "PracticeRules", "PreventiveGrouting",
            "SpeedRestrictionOnExceedance", "ThresholdMaintenance", "make_heuristic",
-           "EpisodeStats", "evaluate_policy_episodes", "paired_difference", "summarize"]
+           "EpisodeStats", "evaluate_policy_episodes", "paired_difference", "summarize",
+           "OptimisationResult", "evaluate_params", "optimise_heuristic"]
