@@ -52,7 +52,7 @@ def _settlement(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("--repeat", type=int, default=200, help="operator calls per timing round")
     ap.add_argument("--quick", action="store_true", help="skip the solver on the 40-section line")
     args = ap.parse_args(argv)

@@ -76,7 +76,7 @@ def _warm_start() -> tuple[float, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("--repeat", type=int, default=3, help="runs per mode; best is reported")
     ap.add_argument("--nojit-distance", type=float, default=2.0,
                     help="distance (m) of the numba-disabled run")

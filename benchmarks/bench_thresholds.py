@@ -53,7 +53,7 @@ def _agree(a, b, rel=1e-9) -> bool:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("--quick", action="store_true", help="2 x 2 subset (80, 110 km/h x 20, 40 m)")
     ap.add_argument("--workers", type=int, default=2, help="processes / Dask workers (default 2)")
     ap.add_argument("--skip-dask", action="store_true")

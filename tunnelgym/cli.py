@@ -22,6 +22,8 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
+from .cli_types import nonneg_int
+
 PROG = "tunnelgym"
 
 EXIT_OK = 0
@@ -125,7 +127,7 @@ def _add_simulate_args(p: argparse.ArgumentParser) -> None:
     ex.add_argument("--irregularity-csv", metavar="FILE",
                     help="measured irregularity: CSV with columns distance_m, left_vertical_m, "
                          "right_vertical_m, left_lateral_m, right_lateral_m (or *_mm)")
-    i.add_argument("--seed", type=int, default=0, metavar="N",
+    i.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
                    help="seed of the random irregularity sample (default 0: reproducible)")
     o = p.add_argument_group("output")
     o.add_argument("--json", action="store_true",
@@ -358,13 +360,14 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Vehicle-track-tunnel dynamics under shield-tunnel "
+    parser = _Parser(prog=PROG, allow_abbrev=False, description="Vehicle-track-tunnel dynamics under shield-tunnel "
                      "settlement.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, cmd in COMMANDS.items():
-        sp = sub.add_parser(name, help=cmd.help, description=cmd.description or cmd.help)
+        sp = sub.add_parser(name, help=cmd.help, description=cmd.description or cmd.help,
+                            allow_abbrev=False)
         cmd.add_arguments(sp)
         sp.set_defaults(_run=cmd.run)
     return parser

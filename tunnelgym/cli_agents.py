@@ -11,6 +11,8 @@ import json
 import sys
 from typing import Any
 
+from .cli_types import nonneg_int, pos_int
+
 EVALUATE_HELP = "evaluate a maintenance policy over many episodes (mean cost with a 95 %% CI)"
 EVALUATE_DESCRIPTION = (
     "Run a heuristic maintenance policy on a tunnelgym environment for N episodes with reset "
@@ -21,34 +23,17 @@ EVALUATE_DESCRIPTION = (
     "paired difference to another policy with its 95 % CI.")
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be >= 0")
-    return v
-
-
-def _pos_int(text: str) -> int:
-    v = _nonneg_int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be >= 1")
-    return v
-
-
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", required=True, metavar="NAME",
                    help="heuristic: do-nothing, speed-restriction, threshold-maintenance, "
                         "preventive-grouting, practice-rules")
     p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v0", metavar="ID",
                    help="environment id (default: %(default)s)")
-    p.add_argument("--episodes", type=_pos_int, default=100, metavar="N",
+    p.add_argument("--episodes", type=pos_int, default=100, metavar="N",
                    help="number of episodes (default: %(default)s)")
-    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="S",
+    p.add_argument("--seed", type=nonneg_int, default=0, metavar="S",
                    help="first reset seed, >= 0 (default: %(default)s)")
-    p.add_argument("--horizon-months", type=_pos_int, default=None, metavar="M",
+    p.add_argument("--horizon-months", type=pos_int, default=None, metavar="M",
                    help="episode length in months (default: the id's, 120)")
     p.add_argument("--scenario", default=None, metavar="NAME_OR_FILE",
                    help="scenario preset or YAML file (default: the env's default)")

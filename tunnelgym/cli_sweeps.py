@@ -26,6 +26,8 @@ import math
 import sys
 from typing import Any
 
+from .cli_types import nonneg_int, pos_int
+
 __all__ = ["add_thresholds_parser", "add_thresholds_arguments", "run_thresholds",
            "add_surface_parser", "add_surface_arguments", "run_surface", "parse_list"]
 
@@ -103,7 +105,7 @@ def add_thresholds_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--params", metavar="FILE", help="YAML parameter file")
     m.add_argument("--irregularity", choices=IRREGULARITY_CHOICES, default="none",
                    help="random track irregularity superposed on the settlement (default none)")
-    m.add_argument("--seeds", type=int, default=1, metavar="N",
+    m.add_argument("--seeds", type=pos_int, default=1, metavar="N",
                    help="number of irregularity samples per cell (mean and std reported; "
                         "default 1)")
     m.add_argument("--base-seed", type=int, default=0, metavar="N",
@@ -155,8 +157,6 @@ def run_thresholds(args: argparse.Namespace) -> int:
     _common_checks(args)
     if not (args.max_depth > 0 and math.isfinite(args.max_depth)):
         raise ValueError(f"--max-depth={args.max_depth} is out of range: must be > 0")
-    if args.seeds < 1:
-        raise ValueError(f"--seeds={args.seeds} is out of range: must be >= 1")
     if args.irregularity == "none" and args.seeds > 1:
         _warn("--seeds is ignored with --irregularity none (the runs are deterministic)")
     if args.plot is not None:
@@ -212,7 +212,7 @@ def add_surface_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--params", metavar="FILE", help="YAML parameter file")
     m.add_argument("--irregularity", choices=IRREGULARITY_CHOICES, default="none",
                    help="random track irregularity (default none)")
-    m.add_argument("--seed", type=int, default=0, metavar="N",
+    m.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
                    help="seed of the irregularity sample (default 0)")
     r = p.add_argument_group("run")
     _add_executor_args(r)
