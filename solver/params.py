@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from .validation import check_int_range, check_nonnegative, check_positive, check_range
+from .validation import check_int_range, check_nonnegative, check_positive, check_range, coerce_field
 
 GRAVITY_M_S2 = 9.81
 
@@ -307,6 +307,13 @@ def _section_classes() -> dict[str, type]:
             "tunnel": TunnelParams, "simulation": SimulationParams}
 
 
+def coerce_fields(cls: type, values: dict[str, Any], source: str) -> dict[str, Any]:
+    """``values`` checked field by field against ``cls``'s annotations (:func:`coerce_field`)."""
+    types = {f.name: f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+             for f in fields(cls)}
+    return {k: coerce_field(f"{source}.{k}", v, types[k]) for k, v in values.items()}
+
+
 def params_to_dict(params: ModelParams) -> dict[str, Any]:
     """Plain nested dict of every parameter (YAML-serialisable)."""
     out: dict[str, Any] = {}
@@ -337,7 +344,7 @@ def params_from_dict(data: dict[str, Any], source: str = "parameters") -> ModelP
         if bad:
             raise ValueError(f"{source}: unknown key(s) {bad} in section '{sec}'; "
                              f"allowed: {sorted(names)}")
-        kwargs[sec] = cls(**values)
+        kwargs[sec] = cls(**coerce_fields(cls, values, f"{source}: {sec}"))
     return ModelParams(**kwargs)
 
 

@@ -50,20 +50,28 @@ class TunnelParams:
         bad = sorted(set(data) - allowed)
         if bad:
             raise ValueError(f"{source}: unknown key(s) {bad}; allowed: {sorted(allowed)}")
-        section = TunnelSection(**{k: v for k, v in data.items() if k in sec_names})
+        from .params import coerce_fields
+
+        section = TunnelSection(**coerce_fields(
+            TunnelSection, {k: v for k, v in data.items() if k in sec_names}, source))
         kwargs: dict[str, Any] = {"section": section}
         if "box_width_m" in data:
-            kwargs["box_width_m"] = data["box_width_m"]
+            kwargs["box_width_m"] = coerce_fields(TunnelParams, {"box_width_m": data["box_width_m"]},
+                                                  source)["box_width_m"]
         if "soil_layers" in data:
             layer_names = {f.name for f in fields(SoilLayer)}
             layers = []
-            for i, item in enumerate(data["soil_layers"] or []):
+            if not isinstance(data["soil_layers"], list) or not data["soil_layers"]:
+                raise ValueError(f"{source}.soil_layers={data['soil_layers']!r} is invalid: must "
+                                 "be a list of >= 1 layer mappings (thickness_m, density_kg_m3, "
+                                 "youngs_modulus_Pa, poisson, name)")
+            for i, item in enumerate(data["soil_layers"]):
                 if not isinstance(item, dict):
                     raise ValueError(f"{source}: soil_layers[{i}] must be a mapping")
                 badl = sorted(set(item) - layer_names)
                 if badl:
                     raise ValueError(f"{source}: unknown key(s) {badl} in soil_layers[{i}]; "
                                      f"allowed: {sorted(layer_names)}")
-                layers.append(SoilLayer(**item))
+                layers.append(SoilLayer(**coerce_fields(SoilLayer, item, f"{source}.soil_layers[{i}]")))
             kwargs["soil_layers"] = tuple(layers)
         return cls(**kwargs)

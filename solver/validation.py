@@ -53,10 +53,49 @@ def check_nonnegative(name: str, value: float) -> float:
 
 def check_int_range(name: str, value: int, low: int, high: int | None = None) -> int:
     """Raise unless ``value`` is an integer with ``low <= value (<= high)``."""
-    if isinstance(value, bool) or int(value) != value:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or int(value) != value:
         raise ValueError(f"{name}={value!r} is not an integer")
     v = int(value)
     if v < low or (high is not None and v > high):
         rng = f">= {low}" + (f" and <= {high}" if high is not None else "")
         raise ValueError(f"{name}={value!r} is out of range: must be {rng}")
     return v
+
+
+def coerce_field(name: str, value, annotation: str):
+    """A value read from a parameter file, checked against its field's annotation.
+
+    ``float`` / ``int`` fields take numbers (not booleans, lists or mappings); a string that
+    reads as a number is converted (YAML 1.1 reads ``2.059e11`` without a dot-sign exponent
+    as text); ``... | None`` fields also take null; ``str`` fields take strings. Anything else
+    raises ValueError naming the field, the value and the allowed type.
+    """
+    optional = annotation.replace(" ", "").endswith("|None")
+    base = annotation.split("|")[0].strip()
+    if value is None:
+        if optional:
+            return None
+        raise ValueError(f"{name}=None is invalid: must be {_kind(base)}")
+    if base == "str":
+        if not isinstance(value, str):
+            raise ValueError(f"{name}={value!r} is invalid: must be a string")
+        return value
+    if base not in ("float", "int"):
+        return value
+    if isinstance(value, str):
+        try:
+            value = float(value)
+        except ValueError:
+            raise ValueError(f"{name}={value!r} is invalid: must be {_kind(base, optional)}") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name}={value!r} is invalid: must be {_kind(base, optional)}")
+    if base == "int":
+        if not math.isfinite(value) or int(value) != value:
+            raise ValueError(f"{name}={value!r} is invalid: must be {_kind(base, optional)}")
+        return int(value)
+    return float(value)
+
+
+def _kind(base: str, optional: bool = False) -> str:
+    k = {"float": "a number", "int": "an integer"}.get(base, base)
+    return k + (" or null" if optional else "")
