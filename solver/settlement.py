@@ -21,6 +21,12 @@ import numpy as np
 from .validation import check_finite as _finite
 from .validation import check_nonnegative as _non_negative
 from .validation import check_positive as _positive
+from .validation import check_range as _range
+
+#: |position| along the line (m) above which a 0.05 m profile grid loses float precision
+MAX_POSITION_M = 1.0e6
+#: longest trough wavelength (m): beyond 10 km a "trough" is regional subsidence
+MAX_WAVELENGTH_M = 1.0e4
 
 __all__ = [
     "SettlementProfile",
@@ -62,6 +68,11 @@ class SettlementProfile(ABC):
         x = _as_x(x_m)
         return np.asarray(self._evaluate(x), dtype=float)
 
+    def length_scale_m(self) -> float:
+        """Shortest length over which the profile changes shape (m; inf if none): a
+        sampling grid must resolve it (see :func:`solver.simulate.simulate`)."""
+        return math.inf
+
     def is_zero(self) -> bool:
         """True if the profile is identically zero."""
         return False
@@ -101,9 +112,14 @@ class CosineTrough(SettlementProfile):
     centre_m: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "wavelength_m", _positive("wavelength_m", self.wavelength_m))
+        object.__setattr__(self, "wavelength_m", _range("wavelength_m", self.wavelength_m, 0.0,
+                                                        MAX_WAVELENGTH_M, low_inclusive=False))
         object.__setattr__(self, "depth_m", _non_negative("depth_m", self.depth_m))
-        object.__setattr__(self, "centre_m", _finite("centre_m", self.centre_m))
+        object.__setattr__(self, "centre_m", _range("centre_m", self.centre_m, -MAX_POSITION_M,
+                                                    MAX_POSITION_M))
+
+    def length_scale_m(self) -> float:
+        return self.wavelength_m
 
     @property
     def start_m(self) -> float:
@@ -136,8 +152,14 @@ class GaussianTrough(SettlementProfile):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "depth_m", _non_negative("depth_m", self.depth_m))
-        object.__setattr__(self, "inflection_m", _positive("inflection_m", self.inflection_m))
-        object.__setattr__(self, "centre_m", _finite("centre_m", self.centre_m))
+        object.__setattr__(self, "inflection_m", _range("inflection_m", self.inflection_m, 0.0,
+                                                        MAX_WAVELENGTH_M / 4, low_inclusive=False))
+        object.__setattr__(self, "centre_m", _range("centre_m", self.centre_m, -MAX_POSITION_M,
+                                                    MAX_POSITION_M))
+
+    def length_scale_m(self) -> float:
+        """4 i: the trough's width between its 2-sigma points."""
+        return 4.0 * self.inflection_m
 
     def _evaluate(self, x: np.ndarray) -> np.ndarray:
         u = (x - self.centre_m) / self.inflection_m
@@ -252,6 +274,9 @@ class CompositeProfile(SettlementProfile):
 
     def support(self) -> tuple[float, float]:
         return self._union(p.support() for p in self.parts if not p.is_zero())
+
+    def length_scale_m(self) -> float:
+        return min((p.length_scale_m() for p in self.parts if not p.is_zero()), default=math.inf)
 
     def extent(self, rel_tol: float = 1e-6) -> tuple[float, float]:
         _positive("rel_tol", rel_tol)

@@ -158,6 +158,7 @@ def build_excitation(model: CoupledModel, settlement: SettlementProfile, irregul
     """Sample settlement-induced rail profile + irregularity on the run's grid."""
     sim, tp = model.params.simulation, model.params.track
     dx = sim.profile_dx_m
+    check_resolved(settlement, dx)
     n = int(np.ceil(distance_m / dx)) + 2
     x = x_start_m + dx * np.arange(n)
     z_settle = settlement(x)
@@ -191,6 +192,24 @@ def build_excitation(model: CoupledModel, settlement: SettlementProfile, irregul
                       vertical_right_m=z_rail + vr, lateral_left_m=np.asarray(ll, float),
                       lateral_right_m=np.asarray(lr, float), settlement_m=z_settle,
                       rail_settlement_m=z_rail)
+
+
+#: the profile grid must put at least this many steps on a settlement's shortest length scale
+MIN_STEPS_PER_LENGTH_SCALE = 4
+
+
+def check_resolved(settlement: SettlementProfile, profile_dx_m: float) -> None:
+    """Raise unless the profile grid resolves the settlement: its shortest length scale (a
+    cosine trough's wavelength, a Gaussian's 4 i) >= MIN_STEPS_PER_LENGTH_SCALE grid steps."""
+    if settlement.is_zero():
+        return
+    scale = settlement.length_scale_m()
+    need = MIN_STEPS_PER_LENGTH_SCALE * profile_dx_m
+    if scale < need:
+        raise ValueError(
+            f"the settlement's shortest length scale ({scale:g} m, a cosine trough's wavelength_m or "
+            f"4 x a Gaussian's inflection_m) is out of range: must be >= {MIN_STEPS_PER_LENGTH_SCALE} "
+            f"profile grid steps = {need:g} m (SimulationParams.profile_dx_m = {profile_dx_m:g} m)")
 
 
 def simulate(

@@ -41,3 +41,21 @@ def test_numbers_written_as_yaml_text_are_read_as_numbers(tmp_path):
     assert params.track.rail_youngs_modulus_Pa == 2.059e11
     assert isinstance(params.vehicle.car_body_mass_kg, float)
     assert params == ModelParams()
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--wavelength", "0.001"], "must be >= 4 profile grid steps = 0.2 m (SimulationParams.profile_dx_m = 0.05 m)"),
+    (["--wavelength", "1e6"], "wavelength_m=1000000.0 is out of range: must be > 0 and <= 10000"),
+    (["--wavelength", "20", "--centre", "1e9"], "centre_m=1000000000.0 is out of range"),
+])
+def test_inputs_outside_the_model_are_refused_by_name(argv, message, capsys):
+    assert main(["simulate", "--speed", "80", "--depth", "0.01"] + argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_fast_path_refuses_an_unresolved_trough():
+    from solver.fast import fast_indices
+    from solver.settlement import CosineTrough
+
+    with pytest.raises(ValueError, match="shortest length scale"):
+        fast_indices(80.0, CosineTrough(0.1, 0.01))
