@@ -45,6 +45,13 @@ _FEATURE_INDEX = {name: k for k, name in enumerate(FEATURE_NAMES)}
 ParamSpec = dict[str, tuple[float, float, float, bool]]
 
 
+def _check_reserves(policy: str, p: dict[str, float]) -> None:
+    """Grouting is triggered below a reserve that the fastener has: grout_reserve <= shim_reserve."""
+    if p["grout_reserve_mm"] > p["shim_reserve_mm"]:
+        raise ValueError(f"{policy}: grout_reserve_mm={p['grout_reserve_mm']:g} must be <= "
+                         f"shim_reserve_mm={p['shim_reserve_mm']:g}")
+
+
 def _mm(feature: str, values: np.ndarray) -> np.ndarray:
     """A scaled length feature back in mm."""
     return values * (FEATURE_SCALE[feature] * 1000.0)
@@ -251,9 +258,7 @@ class ThresholdMaintenance(HeuristicPolicy):
 
     @classmethod
     def _check_params(cls, p):
-        if p["grout_reserve_mm"] > p["shim_reserve_mm"]:
-            raise ValueError(f"{cls.__name__}: grout_reserve_mm={p['grout_reserve_mm']:g} must be <= "
-                             f"shim_reserve_mm={p['shim_reserve_mm']:g}")
+        _check_reserves(cls.__name__, p)
 
     def _rule(self, feats, time_left, levels):
         p = self.params
@@ -314,9 +319,7 @@ class PracticeRules(HeuristicPolicy):
             raise ValueError(f"{cls.__name__}: level1_chord_mm <= level2_chord_mm <= level3_chord_mm "
                              f"must hold (got {p['level1_chord_mm']:g}, {p['level2_chord_mm']:g}, "
                              f"{p['level3_chord_mm']:g})")
-        if p["grout_reserve_mm"] > p["shim_reserve_mm"]:
-            raise ValueError(f"{cls.__name__}: grout_reserve_mm={p['grout_reserve_mm']:g} must be <= "
-                             f"shim_reserve_mm={p['shim_reserve_mm']:g}")
+        _check_reserves(cls.__name__, p)
 
     def _rule(self, feats, time_left, levels):
         p = self.params
