@@ -1,4 +1,4 @@
-# Set-up on a fresh machine: `make demo` runs the main job, `make test` runs the tests.
+# Set-up on a fresh machine: `make demo` runs the main job, `make test` runs the linter (ruff) and the tests.
 # Each creates .venv and installs what it needs (CPU torch from the pinned wheel).
 PY ?= python3
 VENV := .venv
@@ -46,6 +46,7 @@ demo: $(STAMP)
 	@echo "  whatif/      months.csv, sections.csv, summary.json, settlement.png, indices.png, cost.png"
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from solver.atomic_io import atomic_write_text
+from tunnelgym.json_output import json_safe as _json_safe
 
 from .evaluation import EpisodeStats, paired_difference, summarize
 from .heuristics import HEURISTICS
@@ -108,14 +109,6 @@ def markdown_table(rows: list[dict[str, Any]], env_id: str, seed: int) -> str:
     return "\n".join(out) + "\n"
 
 
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def plot_bench(rows: list[dict[str, Any]], path: str | os.PathLike, env_id: str) -> Path:

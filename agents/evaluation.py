@@ -14,14 +14,18 @@ differences between policies are paired by seed.
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 from scipy import stats as sps
+
+from tunnelgym.env import TunnelMaintenanceEnv
 
 METRICS = ("cost", "comfort_exceedances", "safety_incidents", "restricted_section_months",
            "works", "steps", "terminated")
@@ -75,6 +79,84 @@ def _check_int(name: str, value: Any, low: int) -> int:
     return int(value)
 
 
+#: wrappers of ``gymnasium.make`` that change nothing an episode's statistics depend on
+_PASSIVE_WRAPPERS = (TimeLimit, OrderEnforcing, PassiveEnvChecker)
+
+
+def _direct_stepping(env: gym.Env) -> tuple[bool, int | None]:
+    """Whether ``env`` is a :class:`~tunnelgym.env.TunnelMaintenanceEnv` under only the passive
+    wrappers of ``gymnasium.make`` (time limit, order enforcing, passive checker), so its base
+    env can be stepped directly with the time limit counted here; and that limit (None: none)."""
+    if not isinstance(env.unwrapped, TunnelMaintenanceEnv):
+        return False, None
+    limit = None
+    w = env
+    while w is not env.unwrapped:
+        if type(w) not in _PASSIVE_WRAPPERS:
+            return False, None
+        if type(w) is TimeLimit:
+            m = w._max_episode_steps
+            limit = m if limit is None else min(limit, m)
+        w = w.env
+    return True, limit
+
+
+@contextlib.contextmanager
+def _without_info_profiles(base: Any, direct: bool) -> Iterator[None]:
+    """The base env's ``info_profiles`` off while its infos reach nothing but this harness
+    (direct stepping: no wrapper reads them), restored afterwards; the two profile arrays are
+    the largest part of an ``info`` and not used here."""
+    if not direct or not getattr(base, "info_profiles", False):
+        yield
+        return
+    base.info_profiles = False
+    try:
+        yield
+    finally:
+        base.info_profiles = True
+
+
+def _run_episodes(env, step, max_steps, predict, masks_of, deterministic, seed, n_episodes,
+                  acc_limit, line_speed, out) -> None:
+    """The episodes' statistics into ``out``: episode ``ep`` reset through ``env`` with seed
+    ``seed + ep``, stepped with ``step`` (the wrapped env's, or the base env's with the time
+    limit ``max_steps`` counted here as :class:`gymnasium.wrappers.TimeLimit` counts it)."""
+    count_nonzero = np.count_nonzero
+    for ep in range(n_episodes):
+        obs, info = env.reset(seed=seed + ep)
+        state, start = None, np.ones(1, bool)
+        cost = 0.0
+        comfort = incidents = restricted = works = steps = 0
+        while True:
+            if masks_of is not None:
+                action, state = predict(obs, state=state, episode_start=start,
+                                        deterministic=deterministic, action_masks=masks_of())
+            else:
+                action, state = predict(obs, state=state, episode_start=start, deterministic=deterministic)
+            start = np.zeros(1, bool)
+            action = np.asarray(action)
+            if action.ndim == 2 and action.shape[0] == 1:
+                action = action[0]
+            obs, reward, terminated, truncated, info = step(action)
+            steps += 1
+            if max_steps is not None and steps >= max_steps:
+                truncated = True
+            cost -= float(reward)
+            comfort += count_nonzero(np.asarray(info["indices"]["car_body_acc"]) > acc_limit)
+            incidents += len(info["incidents"])
+            restricted += count_nonzero(np.asarray(info["speed_kmh"]) < line_speed)
+            works += count_nonzero(np.asarray(info["works"]))
+            if terminated or truncated:
+                break
+        out["cost"][ep] = cost
+        out["terminated"][ep] = bool(terminated)
+        out["comfort_exceedances"][ep] = comfort
+        out["safety_incidents"][ep] = incidents
+        out["restricted_section_months"][ep] = restricted
+        out["works"][ep] = works
+        out["steps"][ep] = steps
+
+
 def evaluate_policy_episodes(policy: Any, env_id_or_factory: str | Callable[..., gym.Env],
                              n_episodes: int, seed: int, env_kwargs: dict | None = None,
                              deterministic: bool = True) -> EpisodeStats:
@@ -86,6 +168,13 @@ def evaluate_policy_episodes(policy: Any, env_id_or_factory: str | Callable[...,
     registered id (``gymnasium.make(id, **env_kwargs)``) or a callable returning an env
     (called as ``factory(**env_kwargs)``). The env is made once, reset per episode, closed at
     the end.
+
+    A :class:`~tunnelgym.env.TunnelMaintenanceEnv` under only ``gymnasium.make``'s passive
+    wrappers (time limit, order enforcing, passive checker) is reset through the wrappers and
+    stepped directly, the time limit counted here as the wrapper counts it, and its infos
+    leave out the two profile arrays (``info_profiles`` off during the run, restored after):
+    the same episodes and statistics to the bit, ~4 % less time a step. Any other wrapper
+    (it might read or change what a step returns) gets the plain ``env.step`` loop.
     """
     if not callable(getattr(policy, "predict", None)):
         raise TypeError(f"policy={policy!r} is invalid: must have a predict(observation, ...) method")
@@ -103,48 +192,38 @@ def evaluate_policy_episodes(policy: Any, env_id_or_factory: str | Callable[...,
     else:
         raise TypeError(f"env_id_or_factory={env_id_or_factory!r} is invalid: must be an env id or a "
                         f"callable returning an env")
+    try:
+        return evaluate_on_env(policy, env, n_episodes, seed, deterministic, env_name=env_name,
+                               env_kwargs=kwargs)
+    finally:
+        env.close()
+
+
+def evaluate_on_env(policy: Any, env: gym.Env, n_episodes: int, seed: int, deterministic: bool = True,
+                    env_name: str = "", env_kwargs: dict | None = None) -> EpisodeStats:
+    """:func:`evaluate_policy_episodes` on an env the caller made and keeps (not closed here:
+    a worker reuses its env for the next chunk of seeds). ``env_name`` and ``env_kwargs`` are
+    only recorded in the result."""
+    if not callable(getattr(policy, "predict", None)):
+        raise TypeError(f"policy={policy!r} is invalid: must have a predict(observation, ...) method")
+    n_episodes = _check_int("n_episodes", n_episodes, 1)
+    seed = _check_int("seed", seed, 0)
     use_masks = _accepts_action_masks(policy.predict)
     out = {m: np.zeros(n_episodes, float if m == "cost" else (bool if m == "terminated" else np.int64))
            for m in METRICS}
-    try:
-        base = env.unwrapped
-        has_masks = callable(getattr(base, "action_masks", None))
-        safety = base.scenario.safety
-        line_speed = float(base.levels_kmh[0])
-        for ep in range(n_episodes):
-            obs, info = env.reset(seed=seed + ep)
-            state, start = None, np.ones(1, bool)
-            cost = 0.0
-            counts = dict.fromkeys(("comfort_exceedances", "safety_incidents",
-                                    "restricted_section_months", "works", "steps"), 0)
-            while True:
-                kw = {"action_masks": base.action_masks()} if (use_masks and has_masks) else {}
-                action, state = policy.predict(obs, state=state, episode_start=start,
-                                               deterministic=deterministic, **kw)
-                start = np.zeros(1, bool)
-                action = np.asarray(action)
-                if action.ndim == 2 and action.shape[0] == 1:
-                    action = action[0]
-                obs, reward, terminated, truncated, info = env.step(action)
-                cost -= float(reward)
-                counts["steps"] += 1
-                counts["comfort_exceedances"] += int(np.count_nonzero(
-                    np.asarray(info["indices"]["car_body_acc"]) > safety.car_body_acc_limit_m_s2))
-                counts["safety_incidents"] += len(info["incidents"])
-                counts["restricted_section_months"] += int(np.count_nonzero(
-                    np.asarray(info["speed_kmh"]) < line_speed))
-                counts["works"] += int(np.count_nonzero(np.asarray(info["works"]) != 0))
-                if terminated or truncated:
-                    break
-            out["cost"][ep] = cost
-            out["terminated"][ep] = bool(terminated)
-            for k, v in counts.items():
-                out[k][ep] = v
-    finally:
-        env.close()
+    base = env.unwrapped
+    has_masks = callable(getattr(base, "action_masks", None))
+    masks_of = base.action_masks if (use_masks and has_masks) else None
+    safety = base.scenario.safety
+    line_speed = float(base.levels_kmh[0])
+    direct, max_steps = _direct_stepping(env)
+    with _without_info_profiles(base, direct):
+        _run_episodes(env, base.step if direct else env.step, max_steps if direct else None,
+                      policy.predict, masks_of, deterministic, seed, n_episodes,
+                      safety.car_body_acc_limit_m_s2, line_speed, out)
     name = getattr(policy, "name", None) or type(policy).__name__
     return EpisodeStats(seeds=seed + np.arange(n_episodes, dtype=np.int64), policy=str(name),
-                        env=env_name, env_kwargs=kwargs, **out)
+                        env=env_name, env_kwargs=dict(env_kwargs or {}), **out)
 
 
 def bootstrap_ci(values: Any, confidence_level: float = 0.95, n_resamples: int = 9999,
@@ -213,5 +292,5 @@ def paired_difference(stats_a: EpisodeStats, stats_b: EpisodeStats, metric: str 
             "differences": d}
 
 
-__all__ = ["EpisodeStats", "evaluate_policy_episodes", "summarize", "paired_difference",
+__all__ = ["EpisodeStats", "evaluate_policy_episodes", "evaluate_on_env", "summarize", "paired_difference",
            "bootstrap_ci", "METRICS"]

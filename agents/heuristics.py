@@ -22,6 +22,12 @@ their defaults and ranges) so an optimiser can search them. Common to all:
 * a masked speed level is replaced by the nearest allowed more restrictive level (else the
   nearest allowed less restrictive one). The env's masks allow every speed level.
 
+The five policies here decide in one compiled kernel (:func:`_act_kernel`: ~3 us a ``predict``
+for 12 sections, against 30-60 us for the numpy rules); the numpy rules (:meth:`HeuristicPolicy._rule`,
+:meth:`HeuristicPolicy._act_one`) remain the reference, the kernel's decisions equal theirs
+(tests/test_evaluation_speed.py), and a subclass that overrides a rule, or an observation holding
+a NaN, takes the numpy path.
+
 Speed levels are indices (0 = line speed, 1..L-1 the restrictions; 60, 45, 25 km/h in the
 default scenario); rules that name a level beyond ``L - 1`` are clipped to ``L - 1``.
 """
@@ -34,6 +40,7 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from solver.config import jit
 from tunnelgym.env import FEATURE_SCALE, FEATURES, SINCE_GROUTING_SCALE_MONTHS, WORKS_GROUT, WORKS_NONE, WORKS_SHIM
 
 FEATURE_NAMES: tuple[str, ...] = tuple(f[0] for f in FEATURES)
@@ -87,6 +94,22 @@ class HeuristicPolicy:
         self.n_sections = int(n)
         self.n_levels = int(levels[0])
         self.params = self._validate(params)
+        self._fast_kind = self._kernel_kind()
+
+    #: the rule's number in :func:`_act_kernel` (-1: none) and the order of its parameters there
+    _KERNEL: ClassVar[tuple[int, tuple[str, ...]]] = (-1, ())
+
+    def _kernel_kind(self) -> int:
+        """:attr:`_KERNEL`'s rule number if this class decides as the class that declared it
+        (a subclass overriding a rule, the priority, the decoding or the action step gets -1)."""
+        kind, _ = type(self)._KERNEL
+        if kind < 0:
+            return -1
+        owner = next(c for c in type(self).__mro__ if "_KERNEL" in c.__dict__)
+        for attr in ("_rule", "_priority", "decode", "current_levels", "_act_one"):
+            if getattr(type(self), attr) is not getattr(owner, attr):
+                return -1
+        return kind
 
     @classmethod
     def for_env(cls, env: Any, **params: float) -> "HeuristicPolicy":
@@ -153,7 +176,9 @@ class HeuristicPolicy:
         batch ``(k, n (L + 3))``. Returns ``(actions, state)`` with actions of shape ``(2 n,)``
         or ``(k, 2 n)`` (int64); the policies are stateless, ``state`` is returned unchanged.
         """
-        obs = np.asarray(observation, dtype=float)
+        obs = observation
+        if type(obs) is not np.ndarray or obs.dtype not in _KERNEL_DTYPES:
+            obs = np.asarray(observation, dtype=float)
         width = N_FEATURES * self.n_sections + 1
         single = obs.ndim == 1
         if obs.ndim not in (1, 2) or obs.shape[-1] != width:
@@ -162,17 +187,48 @@ class HeuristicPolicy:
         k = batch.shape[0]
         mwidth = self.n_sections * (self.n_levels + N_WORKS)
         if action_masks is None:
-            masks = np.ones((k, mwidth), bool)
+            masks = self._all_allowed
         else:
             m = np.asarray(action_masks, dtype=bool)
             if m.shape == (mwidth,):
-                masks = np.broadcast_to(m, (k, mwidth))
+                masks = m[None, :]                       # one mask for every row
             elif m.shape == (k, mwidth):
                 masks = m
             else:
                 raise ValueError(f"action_masks has shape {m.shape}: must be ({mwidth},) or ({k}, {mwidth})")
-        actions = np.stack([self._act_one(batch[i], masks[i]) for i in range(k)])
+        kind = self.__dict__.get("_fast_kind")
+        if kind is None:                  # (an instance made without __init__)
+            kind = self._fast_kind = self._kernel_kind()
+        if kind >= 0:
+            actions = self._act_fast(batch, masks)
+            if actions is not None:
+                return (actions[0] if single else actions), state
+        batch = np.asarray(batch, dtype=float)
+        actions = np.stack([self._act_one(batch[i], masks[i if masks.shape[0] > 1 else 0])
+                            for i in range(k)])
         return (actions[0] if single else actions), state
+
+    @property
+    def _all_allowed(self) -> np.ndarray:
+        """The (1, n (L + 3)) mask that allows everything (``action_masks=None``)."""
+        m = self.__dict__.get("_ones_mask")
+        if m is None:
+            m = np.ones((1, self.n_sections * (self.n_levels + N_WORKS)), bool)
+            m.setflags(write=False)
+            self._ones_mask = m
+        return m
+
+    def _act_fast(self, batch: np.ndarray, masks: np.ndarray) -> np.ndarray | None:
+        """:meth:`_act_one` of every row in :func:`_act_kernel`; None if a row holds a NaN.
+        ``batch`` (k, 9 n + 1) float32 or float64 (float32 is exact as float64 in the kernel),
+        ``masks`` (k or 1, n (L + 3)) bool."""
+        p = self.params
+        pvec = np.array([_MM_CHORD, _MM_DEPTH, SINCE_GROUTING_SCALE_MONTHS]
+                        + [p[key] for key in type(self)._KERNEL[1]], float)
+        out = np.empty((batch.shape[0], 2 * self.n_sections), np.int64)
+        ok = _act_kernel(self._fast_kind, np.ascontiguousarray(batch), np.ascontiguousarray(masks),
+                         self.n_sections, self.n_levels, _FEATURE_COLUMNS, pvec, int(p["capacity"]), out)
+        return out if ok else None
 
     def __call__(self, observation: Any, action_masks: Any = None) -> np.ndarray:
         return self.predict(observation, action_masks=action_masks)[0]
@@ -229,6 +285,7 @@ class DoNothing(HeuristicPolicy):
 
     name = "do-nothing"
     PARAMS: ClassVar[ParamSpec] = {}
+    _KERNEL = (0, ())
 
     def _rule(self, feats, time_left, levels):
         n = self.n_sections
@@ -249,6 +306,7 @@ class SpeedRestrictionOnExceedance(HeuristicPolicy):
     PARAMS: ClassVar[ParamSpec] = {"fraction": (0.8, 1e-6, 50.0, False),
                                    "lift_ratio": (0.8, 0.0, 1.0, False)}
     SEARCH: ClassVar[dict[str, tuple[float, float]]] = {"fraction": (0.2, 1.5), "lift_ratio": (0.2, 1.0)}
+    _KERNEL = (1, ("fraction", "lift_ratio"))
 
     def _rule(self, feats, time_left, levels):
         p = self.params
@@ -277,9 +335,10 @@ class ThresholdMaintenance(HeuristicPolicy):
                                    "shim_reserve_mm": (30.0, 1e-6, 1000.0, False)}
     SEARCH: ClassVar[dict[str, tuple[float, float]]] = {"shim_chord_mm": (1.0, 30.0), "grout_depth_mm": (5.0, 150.0),
                                                         "grout_reserve_mm": (0.0, 30.0)}
+    _KERNEL = (2, ("shim_chord_mm", "grout_depth_mm", "grout_reserve_mm", "shim_reserve_mm"))
 
     @classmethod
-    def _check_params(cls, p):
+    def _check_params(cls, p) -> None:
         _check_reserves(cls.__name__, p)
 
     def _rule(self, feats, time_left, levels):
@@ -307,6 +366,7 @@ class PreventiveGrouting(HeuristicPolicy):
                                    "min_depth_mm": (5.0, 0.0, 2500.0, False)}
     SEARCH: ClassVar[dict[str, tuple[float, float]]] = {"interval_months": (3.0, SINCE_GROUTING_SCALE_MONTHS),
                                                         "min_depth_mm": (0.0, 100.0)}
+    _KERNEL = (3, ("interval_months", "min_depth_mm"))
 
     def _priority(self, feats):
         return feats["depth"]
@@ -339,9 +399,11 @@ class PracticeRules(HeuristicPolicy):
     SEARCH: ClassVar[dict[str, tuple[float, float]]] = {"shim_chord_mm": (1.0, 30.0), "level1_chord_mm": (4.0, 40.0),
                                                         "level2_chord_mm": (4.0, 40.0), "level3_chord_mm": (4.0, 40.0),
                                                         "grout_reserve_mm": (0.0, 30.0)}
+    _KERNEL = (4, ("shim_chord_mm", "level1_chord_mm", "level2_chord_mm", "level3_chord_mm",
+                   "grout_reserve_mm", "shim_reserve_mm"))
 
     @classmethod
-    def _check_params(cls, p):
+    def _check_params(cls, p) -> None:
         if not p["level1_chord_mm"] <= p["level2_chord_mm"] <= p["level3_chord_mm"]:
             raise ValueError(f"{cls.__name__}: level1_chord_mm <= level2_chord_mm <= level3_chord_mm "
                              f"must hold (got {p['level1_chord_mm']:g}, {p['level2_chord_mm']:g}, "
@@ -355,6 +417,122 @@ class PracticeRules(HeuristicPolicy):
                  + (chord > p["level3_chord_mm"]))
         reserve = feats["shim_reserve"] * p["shim_reserve_mm"]
         return speed, chord > p["shim_chord_mm"], reserve < p["grout_reserve_mm"]
+
+
+#: columns of depth, chord offset, speed level, shim reserve, since grouting, car-body
+#: acceleration, wheel unloading, Q/P in a section's features (as :data:`_act_kernel` reads them)
+_FEATURE_COLUMNS = np.array([_FEATURE_INDEX[f] for f in (
+    "depth", "chord_offset", "speed_level", "shim_reserve", "since_grouting", "car_body_acc",
+    "wheel_unloading", "derailment_coefficient")], np.int64)
+_MM_CHORD = FEATURE_SCALE["chord_offset"] * 1000.0     # the factors of :func:`_mm`
+_MM_DEPTH = FEATURE_SCALE["depth"] * 1000.0
+_KERNEL_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+@jit
+def _act_kernel(kind, obs, masks, n, L, col, p, cap, out):
+    """:meth:`HeuristicPolicy._act_one` of the five policies, for every row of ``obs`` (k, 9 n + 1),
+    float32 or float64) with ``masks`` (k or 1, n (L + 3)) into ``out`` (k, 2 n). ``kind``: 0
+    do-nothing, 1 speed restriction, 2 threshold maintenance, 3 preventive grouting, 4 practice
+    rules; ``col``: :data:`_FEATURE_COLUMNS`; ``p``: the mm factors of chord offset and depth,
+    the since-grouting scale (months), then the rule's parameters in the order of the class's
+    ``_KERNEL`` (arguments, not globals: a cached kernel never holds stale constants). Every step as the
+    numpy rules compute it (the same operations on the same float64 values, so the same
+    decisions); returns False, leaving ``out`` partly written, if a row holds a NaN (the numpy
+    rules' NaN behaviour is then the reference)."""
+    mm_chord, mm_depth, since_scale = p[0], p[1], p[2]
+    p = p[3:]
+    nf = (obs.shape[1] - 1) // n
+    w = L + 3
+    div = float(max(1, L - 1))
+    speed = np.empty(n, np.int64)
+    shim = np.empty(n, np.bool_)
+    grout = np.empty(n, np.bool_)
+    prio = np.empty(n)
+    req = np.empty(n, np.int64)
+    for r in range(obs.shape[0]):
+        for j in range(obs.shape[1]):
+            if np.isnan(obs[r, j]):
+                return False
+        mr = r if masks.shape[0] > 1 else 0
+        for i in range(n):
+            b = nf * i
+            depth = np.float64(obs[r, b + col[0]])
+            chord = np.float64(obs[r, b + col[1]])
+            lv = np.rint(np.float64(obs[r, b + col[2]]) * div)
+            if lv < 0.0:
+                lv = 0.0
+            if lv > L - 1:
+                lv = L - 1.0
+            level = np.int64(lv)
+            s = 0
+            want_shim = False
+            want_grout = False
+            prio[i] = chord
+            if kind == 1:
+                acc = np.float64(obs[r, b + col[5]])
+                unl = np.float64(obs[r, b + col[6]])
+                qp = np.float64(obs[r, b + col[7]])
+                x = acc if acc >= unl else unl
+                x = x if x >= qp else qp
+                s = level
+                if x > p[0]:
+                    s = min(level + 1, L - 1)
+                if x < p[0] * p[1]:
+                    s = 0
+            elif kind == 2:
+                reserve = np.float64(obs[r, b + col[3]]) * p[3]
+                want_shim = chord * mm_chord > p[0]
+                want_grout = (depth * mm_depth > p[1]) or (reserve < p[2])
+            elif kind == 3:
+                months = np.float64(obs[r, b + col[4]]) * since_scale
+                want_grout = (months >= p[0] - 1e-3) and (depth * mm_depth >= p[1])
+                prio[i] = depth
+            elif kind == 4:
+                c = chord * mm_chord
+                s = np.int64(c > p[1]) + np.int64(c > p[2]) + np.int64(c > p[3])
+                reserve = np.float64(obs[r, b + col[3]]) * p[5]
+                want_shim = c > p[0]
+                want_grout = reserve < p[4]
+            if s < 0:
+                s = 0
+            if s > L - 1:
+                s = L - 1
+            o = w * i
+            if not masks[mr, o + s]:
+                up = -1
+                last = -1
+                for j in range(L):
+                    if masks[mr, o + j]:
+                        last = j
+                        if up < 0 and j > s:
+                            up = j
+                if up >= 0:
+                    s = up
+                elif last >= 0:
+                    s = last
+            speed[i] = s
+            grout[i] = want_grout and masks[mr, o + L + 2]
+            shim[i] = want_shim and masks[mr, o + L + 1] and not grout[i]
+        m = 0
+        for i in range(n):
+            out[r, 2 * i] = speed[i]
+            wk = 2 if grout[i] else (1 if shim[i] else 0)
+            out[r, 2 * i + 1] = wk
+            if wk != 0:
+                req[m] = i
+                m += 1
+        if m > cap:
+            for a in range(1, m):          # stable insertion sort, largest priority first
+                x = req[a]
+                q = a - 1
+                while q >= 0 and prio[req[q]] < prio[x]:
+                    req[q + 1] = req[q]
+                    q -= 1
+                req[q + 1] = x
+            for a in range(cap, m):
+                out[r, 2 * req[a] + 1] = 0
+    return True
 
 
 HEURISTICS: dict[str, type[HeuristicPolicy]] = {

@@ -24,12 +24,13 @@
   parameter that breaks an order is moved to its neighbour's value (fixed parameters are never
   moved). The recorded trial parameters are the repaired ones, those actually evaluated. A trial
   that still fails the heuristic's validation is pruned (recorded with ``mean_cost=None``).
-* ``executor``: any :class:`concurrent.futures.Executor` (e.g. ``solver.parallel.make_executor``,
-  a local pool or a Dask cluster). The episode seeds of each trial are split into contiguous
-  chunks (:func:`solver.parallel.chunk`) evaluated by a module-level task that builds the env by
-  id (``"tunnelgym:" + env_id``, which registers the ids in a spawned worker). Tasks run with one
-  BLAS thread and the mean is taken over the per-episode costs in seed order, so the result does
-  not depend on the executor or the chunking. Trials run one after the other (the sampler is
+* ``executor``: any :class:`concurrent.futures.Executor` (e.g.
+  ``solver.sweeps.parallel.make_executor``, a local pool or a Dask cluster). The episode seeds
+  of each trial are split into contiguous chunks (:func:`solver.sweeps.parallel.chunk`)
+  evaluated by a module-level task that builds the env by id (``"tunnelgym:" + env_id``, which
+  registers the ids in a spawned worker). Tasks run with one BLAS thread and the mean is taken
+  over the per-episode costs in seed order, so the result does not depend on the executor or
+  the chunking. Trials run one after the other (the sampler is
   sequential); the episodes of one trial run in parallel.
 """
 
@@ -45,7 +46,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from solver.atomic_io import atomic_write_text
-from solver.parallel import blas_threads, chunk
+from solver.sweeps.parallel import blas_threads, chunk
 
 from .heuristics import HEURISTICS, HeuristicPolicy, make_heuristic
 
@@ -73,8 +74,9 @@ def _episode_costs(task: tuple) -> list[float]:
 
     Module level and built from plain data, so it pickles to any worker process.
     """
-    from .evaluation import evaluate_policy_episodes
     import gymnasium as gym
+
+    from .evaluation import evaluate_policy_episodes
 
     name, env_id, env_kwargs, params, start, count = task
     with blas_threads(1):
@@ -289,7 +291,7 @@ def optimise_heuristic(name: str, env_id: str, n_trials: int, n_episodes: int, s
             cls._validate(full)
         except ValueError:
             evaluated[trial.number] = (used, None)
-            raise optuna.TrialPruned()
+            raise optuna.TrialPruned() from None
         value = _mean_cost(name, env_id, kwargs, full, seeds, executor, chunks)
         evaluated[trial.number] = (used, value)
         return value

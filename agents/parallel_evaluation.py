@@ -2,30 +2,38 @@
 
 ::
 
-    from solver.parallel import make_executor
+    from solver.sweeps.parallel import make_executor
     with make_executor(workers=2) as ex:
         stats = evaluate_parallel(policy_spec("practice-rules"), "tunnelgym/TunnelMaintenanceSmall-v0",
                                   10_000, seed=0, executor=ex)
 
 The seeds ``seed .. seed + n_episodes - 1`` are split into contiguous chunks
-(:func:`solver.parallel.chunk`); each chunk is a module-level task built from plain data (a
+(:func:`solver.sweeps.parallel.chunk`); each chunk is a module-level task built from plain data (a
 :class:`agents.policy_spec.PolicySpec`, the env id, kwargs, first seed and count) that makes its
-env and policy in the worker, runs :func:`agents.evaluation.evaluate_policy_episodes` with one
-BLAS/torch thread and returns its :class:`~agents.evaluation.EpisodeStats`. The chunks are joined
+policy (and its env, or takes the one its worker's previous chunk left) in the worker, runs
+:func:`agents.evaluation.evaluate_on_env` with one BLAS/torch thread and returns its
+:class:`~agents.evaluation.EpisodeStats`. The chunks are joined
 in seed order, so the result equals the serial evaluation whatever the executor or chunking.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import contextlib
+import pickle
+import threading
+from collections import OrderedDict
+from typing import Any, Iterator
 
 import numpy as np
 
-from solver.parallel import blas_threads, chunk
+from solver.sweeps.parallel import blas_threads, chunk, executor_kind
 
-from .evaluation import METRICS, EpisodeStats, evaluate_policy_episodes
+from .evaluation import METRICS, EpisodeStats, evaluate_on_env
 from .optimise import _full_env_id
 from .policy_spec import PolicySpec
+
+#: most episodes in one chunk of :func:`evaluate_parallel`'s default chunking on a local pool
+CHUNK_EPISODES = 50
 
 
 def _single_threaded_torch() -> None:
@@ -35,21 +43,64 @@ def _single_threaded_torch() -> None:
     torch.set_num_threads(1)
 
 
-def evaluate_chunk(task: tuple) -> EpisodeStats:
-    """Task ``(spec, env_id, env_kwargs, first_seed, count, deterministic)`` -> EpisodeStats."""
+#: idle envs of this process by (env id, pickled kwargs), for the next chunk a worker runs
+_IDLE_ENVS: "OrderedDict[tuple[str, bytes], list[Any]]" = OrderedDict()
+_IDLE_LOCK = threading.Lock()
+_IDLE_KEYS = 2          # env configurations kept per process (the oldest is closed)
+
+
+@contextlib.contextmanager
+def _chunk_env(env_id: str, env_kwargs: dict, reuse: bool) -> Iterator[Any]:
+    """The env a chunk runs on: new (closed afterwards), or with ``reuse`` one left by an earlier
+    chunk in this process with the same id and kwargs (each episode is reset with its seed, so
+    an env's earlier episodes change nothing; an env whose chunk failed is closed, not kept).
+    Taken out of the idle list while in use, so threads (a Dask worker's) never share one."""
     import gymnasium as gym
 
-    spec, env_id, env_kwargs, start, count, deterministic = task
+    key = None
+    env = None
+    if reuse:
+        try:
+            key = (env_id, pickle.dumps(env_kwargs))
+        except Exception:          # unpicklable kwargs: no reuse
+            key = None
+    if key is not None:
+        with _IDLE_LOCK:
+            idle = _IDLE_ENVS.get(key)
+            if idle:
+                env = idle.pop()
+    if env is None:
+        env = gym.make(_full_env_id(env_id), **env_kwargs)
+    done = False
+    try:
+        yield env
+        done = True
+    finally:
+        if not (done and key is not None):
+            env.close()
+        else:
+            stale: list[Any] = []
+            with _IDLE_LOCK:
+                _IDLE_ENVS.setdefault(key, []).append(env)
+                _IDLE_ENVS.move_to_end(key)
+                while len(_IDLE_ENVS) > _IDLE_KEYS:
+                    stale.extend(_IDLE_ENVS.popitem(last=False)[1])
+            for e in stale:
+                e.close()
+
+
+def evaluate_chunk(task: tuple) -> EpisodeStats:
+    """Task ``(spec, env_id, env_kwargs, first_seed, count, deterministic[, reuse_env])`` ->
+    EpisodeStats. ``reuse_env`` (default False): run on an env an earlier chunk left in this
+    process (a pool worker's), and leave it for the next; results are the same either way."""
+    spec, env_id, env_kwargs, start, count, deterministic = task[:6]
+    reuse = bool(task[6]) if len(task) > 6 else False
     with blas_threads(1):
         if spec.kind == "learnt":
             _single_threaded_torch()
-        env = gym.make(_full_env_id(env_id), **env_kwargs)
-        try:
+        with _chunk_env(env_id, env_kwargs, reuse) as env:
             policy = spec.build(env)
-        except BaseException:
-            env.close()
-            raise
-        stats = evaluate_policy_episodes(policy, lambda **_: env, count, seed=start, deterministic=deterministic)
+            stats = evaluate_on_env(policy, env, count, start, deterministic)
     return EpisodeStats(**{**stats.__dict__, "env": env_id, "env_kwargs": dict(env_kwargs)})
 
 
@@ -66,8 +117,11 @@ def evaluate_parallel(spec: PolicySpec, env_id: str, n_episodes: int, seed: int,
                       deterministic: bool = True, progress: bool = False) -> EpisodeStats:
     """Evaluate ``spec`` on ``n_episodes`` seeds from ``seed`` (see the module docstring).
 
-    ``executor=None`` runs in this process; ``n_chunks`` defaults to 4 chunks per worker of a
-    pool that exposes its size (``_max_workers``), else one per 10 episodes.
+    ``executor=None`` runs in this process; ``n_chunks`` defaults, for a pool that exposes its
+    size (``_max_workers``), to chunks of at most :data:`CHUNK_EPISODES` episodes and at least
+    4 per worker (small chunks keep both workers busy to the end on a shared machine; a worker
+    reuses its env from chunk to chunk, so a chunk costs little more than its episodes), else
+    one per 10 episodes.
     """
     if not isinstance(spec, PolicySpec):
         raise TypeError(f"spec={spec!r} is invalid: must be a PolicySpec (agents.policy_spec.policy_spec)")
@@ -80,11 +134,15 @@ def evaluate_parallel(spec: PolicySpec, env_id: str, n_episodes: int, seed: int,
         return evaluate_chunk((spec, env_id, kwargs, seed, n_episodes, deterministic))
     if n_chunks is None:
         workers = getattr(executor, "_max_workers", None)
-        n_chunks = 4 * workers if isinstance(workers, int) and workers > 0 else max(1, n_episodes // 10)
+        if isinstance(workers, int) and workers > 0:
+            n_chunks = max(4 * workers, -(-n_episodes // CHUNK_EPISODES))
+        else:
+            n_chunks = max(1, n_episodes // 10)
     if isinstance(n_chunks, bool) or not isinstance(n_chunks, (int, np.integer)) or n_chunks < 1:
         raise ValueError(f"n_chunks={n_chunks!r} is invalid: must be an integer >= 1")
     parts = chunk(seeds, min(int(n_chunks), n_episodes))
-    futures = [executor.submit(evaluate_chunk, (spec, env_id, kwargs, p[0], len(p), deterministic)) for p in parts]
+    futures = [executor.submit(evaluate_chunk, (spec, env_id, kwargs, p[0], len(p), deterministic, True))
+               for p in parts]
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -103,7 +161,18 @@ def evaluate_parallel(spec: PolicySpec, env_id: str, n_episodes: int, seed: int,
     finally:
         if bar is not None:
             bar.close()
+        if executor_kind(executor) != "processes":
+            _close_idle_envs()          # chunks that ran in this process leave no env behind
     return join_stats(results)
 
 
-__all__ = ["evaluate_parallel", "evaluate_chunk", "join_stats"]
+def _close_idle_envs() -> None:
+    """Close the envs this process keeps for later chunks."""
+    with _IDLE_LOCK:
+        envs = [e for idle in _IDLE_ENVS.values() for e in idle]
+        _IDLE_ENVS.clear()
+    for e in envs:
+        e.close()
+
+
+__all__ = ["evaluate_parallel", "evaluate_chunk", "join_stats", "CHUNK_EPISODES"]

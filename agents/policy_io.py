@@ -4,7 +4,9 @@ A saved policy is two files side by side::
 
     policy.safetensors   the actor-critic state dict (torch tensors, safetensors format)
     policy.json          format and version, algorithm, env id and kwargs, observation shape,
-                         action nvec, network architecture (net_arch, activation), the training
+                         action nvec, network architecture (``architecture``: ``mlp``, SB3's
+                         own, or ``sections``, :mod:`agents.section_policy`; net_arch,
+                         activation), the training
                          hyperparameters, the VecNormalize observation statistics (mean, var,
                          count, clip, epsilon) and the SHA-256 of the weights file
 
@@ -14,9 +16,11 @@ A saved policy is two files side by side::
     policy = load_policy("out/policy.json", env=env)                    # checks, then rebuilds
     action, _ = policy.predict(obs, action_masks=env.unwrapped.action_masks())
 
-Loading never imports a class named in the file: the algorithm picks one of two known policy
-classes (SB3's ``ActorCriticPolicy`` for ``ppo``, sb3-contrib's ``MaskableActorCriticPolicy`` for
-``maskable-ppo``) and the activation one of :data:`ACTIVATIONS`. A weights file whose hash
+Loading never imports a class named in the file: the algorithm and architecture pick one of four
+known policy classes (SB3's ``ActorCriticPolicy`` for ``ppo``, sb3-contrib's
+``MaskableActorCriticPolicy`` for ``maskable-ppo``, or their per-section versions in
+:mod:`agents.section_policy`; a file without ``architecture`` is ``mlp``) and the activation one
+of :data:`ACTIVATIONS`. A weights file whose hash
 differs from the JSON's, a missing or extra tensor, a tensor of another shape, or a JSON that
 lacks a field or names another format fails with :class:`PolicyFileError` naming what is wrong.
 The observation is normalised as VecNormalize does,
@@ -103,6 +107,12 @@ def _algo_of(model: Any) -> str:
     raise ValueError(f"model={name} is not supported: must be a PPO or a MaskablePPO")
 
 
+def _architecture_of(pol: Any) -> str:
+    from .section_policy import architecture_of
+
+    return architecture_of(pol)
+
+
 def _normalization(vec_normalize: Any) -> dict[str, Any] | None:
     if vec_normalize is None or not getattr(vec_normalize, "norm_obs", False):
         return None
@@ -140,6 +150,7 @@ def save_policy(model: Any, path: str | os.PathLike, env_id: str, env_kwargs: di
         "net_arch": pol.net_arch if isinstance(pol.net_arch, (list, dict)) else list(pol.net_arch),
         "activation": _activation_name(pol.activation_fn),
         "share_features_extractor": bool(pol.share_features_extractor),
+        "architecture": _architecture_of(pol),
         "weights_file": weights_path.name, "weights_sha256": hashlib.sha256(blob).hexdigest(),
         "tensors": {k: list(v.shape) for k, v in state.items()},
         "normalization": _normalization(vec_normalize),
@@ -247,7 +258,7 @@ class SavedPolicy:
         return np.clip((obs - n["mean"]) / n["std"], -n["clip_obs"], n["clip_obs"]).astype(np.float32)
 
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True, action_masks: np.ndarray | None = None):
+                deterministic: bool = True, action_masks: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
         obs = self.normalize(observation)
         if self.meta["algo"] == "maskable-ppo":
             return self.policy.predict(obs, state, episode_start, deterministic, action_masks=action_masks)
@@ -295,10 +306,12 @@ def load_policy(path: str | os.PathLike, env: Any = None) -> SavedPolicy:
     act_space = spaces.MultiDiscrete(nvec)
     kwargs = dict(net_arch=meta["net_arch"], activation_fn=getattr(torch.nn, ACTIVATIONS[meta["activation"]]),
                   share_features_extractor=bool(meta.get("share_features_extractor", True)))
-    if meta["algo"] == "maskable-ppo":
-        from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy as cls
-    else:
-        from stable_baselines3.common.policies import ActorCriticPolicy as cls
+    from .section_policy import policy_class
+
+    try:
+        cls = policy_class(meta["algo"], meta.get("architecture", "mlp"))
+    except ValueError as exc:
+        raise PolicyFileError(f"{where}: {exc}") from None
     try:
         pol = cls(obs_space, act_space, lambda _: 0.0, **kwargs)
     except (TypeError, ValueError, KeyError) as exc:

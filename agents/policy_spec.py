@@ -86,7 +86,8 @@ def _from_file(p: Path, shipped_name: str | None) -> PolicySpec:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"policy file {str(p)!r} is not valid JSON: {exc}") from None
     fmt = data.get("format") if isinstance(data, dict) else None
-    from .optimise import FORMAT as OPTIMISED_FORMAT, OptimisationResult
+    from .optimise import FORMAT as OPTIMISED_FORMAT
+    from .optimise import OptimisationResult
     from .policy_io import FORMAT as LEARNT_FORMAT
 
     if fmt == OPTIMISED_FORMAT:

@@ -12,7 +12,12 @@ out). Pre-training starts it from a heuristic instead:
    then fits the actor to the actions (cross-entropy of the masked distribution) and the critic
    to the normalised Monte-Carlo returns ``G_t = sum_k gamma^k r_{t+k}`` (mean squared error),
    minimising ``-log pi(a|s) + vf_coef (V(s) - G)^2`` with Adam over ``epochs`` passes;
-3. PPO then improves on the cloned policy with its own rollouts.
+3. with ``rounds > 0`` (:func:`dagger`, DAgger: Ross, Gordon & Bagnell 2011, "A reduction of
+   imitation learning and structured prediction to no-regret online learning", AISTATS), the
+   clone then plays ``n_episodes`` more episodes per round (new reset seeds), the heuristic
+   labels every state the clone reached, and the clone is refitted to all the data so far: a
+   clone that errs reaches states the heuristic never showed it, and learns what to do there;
+4. PPO then improves on the cloned policy with its own rollouts.
 """
 
 from __future__ import annotations
@@ -37,8 +42,11 @@ class Demonstrations:
         return int(self.rewards.size)
 
 
-def collect_demonstrations(policy: Any, env: Any, n_episodes: int, seed: int) -> Demonstrations:
-    """Play ``policy`` (SB3 ``predict``, given the mask) on ``env`` for ``n_episodes`` episodes."""
+def collect_demonstrations(policy: Any, env: Any, n_episodes: int, seed: int, actor: Any = None) -> Demonstrations:
+    """Play ``policy`` (SB3 ``predict``, given the mask) on ``env`` for ``n_episodes`` episodes.
+
+    With ``actor``, ``actor`` plays and ``policy`` only labels: the recorded action is what
+    ``policy`` would do in each state ``actor`` reached (the rewards are ``actor``'s)."""
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 1:
         raise ValueError(f"n_episodes={n_episodes!r} is invalid: must be an integer >= 1")
     base = env.unwrapped
@@ -50,12 +58,16 @@ def collect_demonstrations(policy: Any, env: Any, n_episodes: int, seed: int) ->
             mask = base.action_masks()
             action, _ = policy.predict(obs, deterministic=True, action_masks=mask)
             action = np.asarray(action).reshape(-1)
+            played = action
+            if actor is not None:
+                played, _ = actor.predict(obs, deterministic=True, action_masks=mask)
+                played = np.asarray(played).reshape(-1)
             obs_l.append(obs)
             mask_l.append(mask)
             act_l.append(action)
             start_l.append(first)
             first = False
-            obs, reward, terminated, truncated, _ = env.step(action)
+            obs, reward, terminated, truncated, _ = env.step(played)
             rew_l.append(float(reward))
             if terminated or truncated:
                 break
@@ -143,4 +155,38 @@ def pretrain(model: Any, demos: Demonstrations, epochs: int = 20, batch_size: in
     return {"bc_loss": bc, "value_loss": vf, "action_agreement": agreement, "transitions": float(n)}
 
 
-__all__ = ["Demonstrations", "collect_demonstrations", "discounted_returns", "fill_normalization", "pretrain"]
+def concatenate(parts: list[Demonstrations]) -> Demonstrations:
+    """The transitions of ``parts`` one after the other (episodes stay whole)."""
+    return Demonstrations(*(np.concatenate([getattr(d, f) for d in parts])
+                            for f in ("obs", "masks", "actions", "rewards", "episode_start")))
+
+
+def dagger(model: Any, teacher: Any, env: Any, n_episodes: int, seed: int, rounds: int, epochs: int = 20,
+           make_actor: Any = None) -> dict[str, Any]:
+    """Clone ``teacher`` into ``model`` (:func:`pretrain` on ``n_episodes`` of its episodes from
+    reset seed ``seed``), then ``rounds`` DAgger rounds: ``make_actor()`` (the model seen through
+    its current normalisation, e.g. a ``training._LivePolicy``, made anew each round) plays
+    ``n_episodes`` episodes from seed ``seed + k n_episodes``, ``teacher`` labels them,
+    :func:`pretrain` refits on everything.
+
+    Returns the last :func:`pretrain` result plus ``rounds`` and, per round, the mean episode
+    cost the clone reached (``clone_cost_per_round``, from the rewards, in the env's currency)."""
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
+        raise ValueError(f"rounds={rounds!r} is invalid: must be an integer >= 0")
+    if rounds and make_actor is None:
+        raise ValueError("make_actor=None is invalid with rounds > 0: the clone must play the DAgger rounds")
+    parts = [collect_demonstrations(teacher, env, n_episodes, seed)]
+    result: dict[str, Any] = pretrain(model, parts[0], epochs=epochs, seed=seed)
+    costs = []
+    for k in range(1, int(rounds) + 1):
+        played = collect_demonstrations(teacher, env, n_episodes, seed + k * n_episodes,
+                                        actor=make_actor())
+        costs.append(float(-played.rewards.sum() / max(1, int(played.episode_start.sum()))))
+        parts.append(played)
+        result = pretrain(model, concatenate(parts), epochs=epochs, seed=seed + k)
+    result = dict(result, rounds=int(rounds), clone_cost_per_round=costs)
+    return result
+
+
+__all__ = ["Demonstrations", "collect_demonstrations", "concatenate", "dagger", "discounted_returns",
+           "fill_normalization", "pretrain"]

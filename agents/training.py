@@ -27,6 +27,7 @@ of the learning curve is measured on the same episodes.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -39,13 +40,19 @@ from dataclasses import dataclass
 from functools import partial
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
 
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
+
 from .evaluation import _check_int
 from .policy_io import ALGOS, _atomic_write_bytes, save_policy
+
+#: ``policy:`` value of a hyperparameter file selecting :mod:`agents.section_policy`
+SECTION_POLICY = "SectionPolicy"
 
 VEC_ENVS = ("dummy", "subproc")
 _EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate")
@@ -135,7 +142,8 @@ def _make_env(env_id: str, **kwargs: Any):
 
 
 def make_training_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict | None = None,
-                      vec: str = "dummy", monitor_dir: str | None = None, append_monitor: bool = False):
+                      vec: str = "dummy", monitor_dir: str | None = None,
+                      append_monitor: bool = False) -> VecEnv:
     """``n_envs`` monitored envs in a DummyVecEnv (one process) or SubprocVecEnv, seeded
     ``seed, seed + 1, ...`` at their first reset."""
     from stable_baselines3.common.env_util import make_vec_env
@@ -285,6 +293,11 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
                 self.bar.set_postfix(eval_cost=f"{s['mean_cost']:.4g}")
             return row
 
+        def _on_rollout_start(self) -> None:
+            # the distributions' argument checks are off during training (:func:`_fast_distributions`):
+            # a diverged update is caught here, by name, before its weights act
+            check_finite_weights(self.model.policy, self.num_timesteps)
+
         def _on_training_end(self) -> None:
             if self.bar is not None:
                 self.bar.close()
@@ -292,6 +305,37 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
     cb = TrainingCallback()
     model_ref["callback"] = cb
     return cb
+
+
+class TrainingDivergedError(ArithmeticError):
+    """The policy's weights stopped being finite (an update blew up)."""
+
+
+def check_finite_weights(policy: Any, timesteps: int) -> None:
+    """Raise :class:`TrainingDivergedError` naming the first non-finite tensor of ``policy``."""
+    import torch
+
+    for name, value in policy.state_dict().items():
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise TrainingDivergedError(f"training diverged: the policy's {name!r} holds NaN or inf after "
+                                        f"{timesteps} env steps (lower the learning rate or clip_range; the "
+                                        f"last checkpoint is kept)")
+
+
+@contextlib.contextmanager
+def _fast_distributions():
+    """torch's distribution argument checks off for the run (restored after): SB3 builds one
+    Categorical per action component at every forward pass, and the checks cost ~15-20 % of a
+    MaskablePPO step on the standard env (benchmarks/bench_agents.py); the weights are checked
+    for finiteness once per rollout instead (:func:`check_finite_weights`)."""
+    from torch.distributions import Distribution
+
+    old = Distribution._validate_args
+    Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(old)
 
 
 def save_checkpoint(model: Any, run_dir: str | os.PathLike, keep: int = 3) -> Path:
@@ -325,7 +369,7 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
           eval_seed: int = 100_000, checkpoint_freq: int = 20_000, keep_checkpoints: int = 3,
           vec: str = "dummy", progress: bool = True, tensorboard: bool = True,
           torch_threads: int | None = None, pretrain: str | None = None, pretrain_episodes: int = 200,
-          pretrain_epochs: int = 20, pretrain_seed: int = 200_000) -> TrainResult:
+          pretrain_epochs: int = 20, pretrain_seed: int = 200_000, pretrain_dagger: int = 0) -> TrainResult:
     """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total (None: the file's
     ``n_timesteps``); see the module docstring for the files written to ``out_dir``.
 
@@ -335,7 +379,8 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     On KeyboardInterrupt a checkpoint is written before the exception propagates.
     ``pretrain``: a policy (``--policy`` form: heuristic name or file) whose ``pretrain_episodes``
     episodes from reset seed ``pretrain_seed`` the network is cloned from before PPO starts
-    (:mod:`agents.pretrain`); the cloned policy is evaluated at step 0.
+    (:mod:`agents.pretrain`), followed by ``pretrain_dagger`` DAgger rounds of as many episodes
+    each (the clone plays, the policy labels); the cloned policy is evaluated at step 0.
     """
     import gymnasium as gym
     import torch
@@ -364,8 +409,9 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     if unknown:
         raise ValueError(f"hyperparameters {unknown} are not supported by tunnelgym train")
     policy_name = hp.get("policy", "MlpPolicy")
-    if policy_name != "MlpPolicy":
-        raise ValueError(f"policy={policy_name!r} is invalid: must be 'MlpPolicy' (flat observations)")
+    if policy_name not in ("MlpPolicy", SECTION_POLICY):
+        raise ValueError(f"policy={policy_name!r} is invalid: must be 'MlpPolicy' (one MLP over the flat "
+                         f"observation) or {SECTION_POLICY!r} (one network shared by the sections)")
     algo_kwargs = {k: v for k, v in hp.items() if k not in _EXTRA_KEYS}
     algo_kwargs["learning_rate"] = _learning_rate(hp.get("learning_rate", 3e-4))
     policy_kwargs = _policy_kwargs(hp.get("policy_kwargs"))
@@ -380,7 +426,8 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         cfg["pretrain"] = {"policy": str(pretrain),
                            "episodes": _check_int("pretrain_episodes", pretrain_episodes, 1),
                            "epochs": _check_int("pretrain_epochs", pretrain_epochs, 1),
-                           "seed": _check_int("pretrain_seed", pretrain_seed, 0)}
+                           "seed": _check_int("pretrain_seed", pretrain_seed, 0),
+                           "dagger_rounds": _check_int("pretrain_dagger", pretrain_dagger, 0)}
         from .policy_spec import policy_spec
 
         pretrain_spec = policy_spec(pretrain)  # a bad name fails before anything is written
@@ -427,18 +474,27 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         else:
             if norm_kw is not None:
                 venv = VecNormalize(venv, **norm_kw)
-            model = Algo("MlpPolicy", venv, seed=seed, tensorboard_log=tb, policy_kwargs=policy_kwargs,
+            if policy_name == SECTION_POLICY:
+                from .section_policy import policy_class
+
+                policy: Any = policy_class(algo)
+            else:
+                policy = "MlpPolicy"
+            model = Algo(policy, venv, seed=seed, tensorboard_log=tb, policy_kwargs=policy_kwargs,
                          verbose=0, **algo_kwargs)
             if pretrain is not None:
-                from .pretrain import collect_demonstrations, pretrain as clone
+                from .pretrain import dagger
 
                 demo_env = _make_env(env_id, **cfg["env_kwargs"])
                 try:
-                    demos = collect_demonstrations(pretrain_spec.build(demo_env), demo_env,
-                                                   pretrain_episodes, pretrain_seed)
+                    def make_actor():
+                        return _LivePolicy(model, model.get_vec_normalize_env(), "clone")
+
+                    cfg["pretrain_result"] = dagger(model, pretrain_spec.build(demo_env), demo_env,
+                                                    pretrain_episodes, pretrain_seed, pretrain_dagger,
+                                                    epochs=pretrain_epochs, make_actor=make_actor)
                 finally:
                     demo_env.close()
-                cfg["pretrain_result"] = clone(model, demos, epochs=pretrain_epochs, seed=seed)
                 _atomic_write_bytes(run_dir / "run.json", (json.dumps(cfg, indent=1, default=str) + "\n").encode())
         ref: dict[str, Any] = {}
         cb = _callbacks(ref, cfg, run_dir, progress)
@@ -447,8 +503,11 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         start_steps = int(model.num_timesteps)
         try:
             if remaining > 0:
-                model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=not resume,
-                            tb_log_name="run")
+                with _fast_distributions():
+                    model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=not resume,
+                                tb_log_name="run")
+        except TrainingDivergedError:
+            raise  # the newest checkpoint holds the last finite weights: do not overwrite it
         except BaseException:
             save_checkpoint(model, run_dir, keep_checkpoints)
             raise
@@ -470,5 +529,5 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
                        learning_curve=read_learning_curve(run_dir))
 
 
-__all__ = ["train", "TrainResult", "load_hyperparameters", "make_training_env", "latest_checkpoint",
-           "save_checkpoint", "read_learning_curve", "VEC_ENVS"]
+__all__ = ["train", "TrainResult", "TrainingDivergedError", "check_finite_weights", "load_hyperparameters",
+           "make_training_env", "latest_checkpoint", "save_checkpoint", "read_learning_curve", "VEC_ENVS"]

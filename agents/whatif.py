@@ -76,6 +76,7 @@ from typing import Any
 import numpy as np
 
 from tunnelgym.env import WORKS_NAMES, WORKS_NONE
+from tunnelgym.json_output import json_safe as _json_safe
 
 DEFAULT_ENV = "tunnelgym/TunnelMaintenanceSmall-v0"
 WORKS_CHOICES = WORKS_NAMES          # ("none", "shim", "grout"): works codes 0, 1, 2
@@ -598,16 +599,6 @@ def _csv_text(rows: list[dict[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, (np.integer, np.bool_)):
-        return obj.item()
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 def write_outputs(result: WhatIfResult, out_dir: str | os.PathLike) -> dict[str, Path]:

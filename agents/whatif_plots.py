@@ -66,14 +66,14 @@ def plot_whatif(result: WhatIfResult, out_dir: str | os.PathLike) -> None:
     save(fig, "settlement.png")
 
     # indices against the limits
-    lim = s["limits"]
+    limits = s["limits"]
     fig = Figure(figsize=(10, 8), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, 1, sharex=True)
     for ax, (key, label, lim) in zip(axes, (
-            ("car_body_acc_m_s2", "car-body vertical acc. (m/s$^2$)", lim["car_body_acc_m_s2"]),
-            ("wheel_unloading", "wheel unloading $\\Delta P/P_0$", lim["wheel_unloading"]),
-            ("derailment_coefficient", "derailment coefficient Q/P", lim["derailment_coefficient"]))):
+            ("car_body_acc_m_s2", "car-body vertical acc. (m/s$^2$)", limits["car_body_acc_m_s2"]),
+            ("wheel_unloading", "wheel unloading $\\Delta P/P_0$", limits["wheel_unloading"]),
+            ("derailment_coefficient", "derailment coefficient Q/P", limits["derailment_coefficient"]))):
         v = _series(result, key)
         for i in range(n):
             ax.plot(months, v[:, i], color=f"C{i % 10}", lw=1.1, label=f"section {i}" if legend else None)

@@ -92,10 +92,10 @@ def bench_calibration(workers: int, quick: bool) -> dict:
 
 
 def bench_sobol(workers: int, samples: int, quick: bool) -> dict:
-    from solver.params import ModelParams
     from solver import param_space as ps
-    from solver.parallel import warm_worker
+    from solver.params import ModelParams
     from solver.sensitivity import ThresholdModel, Variable, run_sensitivity
+    from solver.sweeps.parallel import warm_worker
 
     speeds, waves = ((80, 110), (20, 40)) if quick else ((80, 90, 100, 110), (10, 20, 40, 80))
     base = ModelParams()

@@ -53,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         for kmh in (25, 80, 110):
             for ns in (1, 4, 12, 40):
                 prof = rng.normal(scale=1e-3, size=(4, ns, nx))
-                t = _time(lambda: fe.evaluate(kmh, dx, *prof), args.repeat)
+                t = _time(lambda kmh=kmh, dx=dx, prof=prof: fe.evaluate(
+                    kmh, dx_m=dx, vertical_left_m=prof[0], vertical_right_m=prof[1],
+                    lateral_left_m=prof[2], lateral_right_m=prof[3]), args.repeat)
                 print(f"| {dx:g} m | {kmh} | {ns} | {t / ns * 1e6:.1f} | {t * 1e3:.3f} | "
                       f"{full_s / (t / ns):.0f}x |")
     return 0

@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         n = int(round((ns * SECTION_M + 2 * LEAD_IN_M) / DX_M))
         x = op.grid(n)
         z = _settlement(x, rng)
-        t_op = _best(lambda: op.apply(z), max(1, args.repeat * 2560 // n))
+        t_op = _best(lambda z=z: op.apply(z), max(1, args.repeat * 2560 // n))
         if args.quick and ns == 40:
             print(f"| {ns} | {n} | {t_op * 1e6:.1f} | - | - | - |")
             continue
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     for m in (1, 8, 32):
         z = np.stack([_settlement(op.grid(n), rng) for _ in range(m)])
         out = np.empty_like(z)
-        t = _best(lambda: op.apply(z, out=out), max(1, args.repeat // m))
+        t = _best(lambda z=z, out=out: op.apply(z, out=out), max(1, args.repeat // m))
         print(f"| {m} | {t * 1e6:.1f} | {t / m * 1e6:.1f} |")
     return 0
 

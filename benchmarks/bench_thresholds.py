@@ -32,7 +32,7 @@ QUICK_WAVELENGTHS = (20, 40)
 
 
 def _table(speeds, waves, **kw):
-    from solver.thresholds import compute_thresholds
+    from solver.sweeps.thresholds import compute_thresholds
 
     t0 = time.perf_counter()
     tab = compute_thresholds(list(speeds), list(waves), max_depth_m=1.0, tol_m=1e-3,

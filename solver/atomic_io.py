@@ -7,6 +7,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes | Callable[[Any], None]) -> Path:
     """Write ``data`` (bytes, or a function writing to a binary file object) atomically.
 

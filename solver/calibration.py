@@ -10,7 +10,7 @@
   range counts as that range's end;
 * :func:`scipy.optimize.least_squares` (trust-region reflective, bounded) with a
   forward-difference Jacobian in ``x`` (step 1e-3 with the fast evaluator, 2e-2 with the full
-  solver), whose columns are evaluated in parallel on a :func:`solver.parallel.make_executor`
+  solver), whose columns are evaluated in parallel on a :func:`solver.sweeps.parallel.make_executor`
   executor (local processes or Dask);
 * the model in the loop is the fast evaluator (``mode="fast"``) or the full solver
   (``mode="full"``, slow: for indices the fast model does not compute); after a fast fit the
@@ -36,10 +36,14 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
+import yaml
+from scipy.optimize import least_squares
 
 from . import param_space as ps
+from .atomic_io import atomic_write_text
 from .params import ModelParams, params_to_dict
-from .target_model import Prediction, TargetModel
+from .sweeps.parallel import default_workers, executor_kind, make_executor, run_tasks, warm_worker
+from .target_model import Prediction, TargetModel, run_item
 from .targets import Target, ThresholdTarget
 
 __all__ = ["FitQuality", "ParameterEstimate", "CalibrationResult", "calibrate",
@@ -394,8 +398,6 @@ class _Objective:
         return ps.with_values(self.base, vals)
 
     def values(self, xs: list[np.ndarray]) -> list[np.ndarray]:
-        from .parallel import run_tasks
-
         keys = [np.asarray(x, float).tobytes() for x in xs]
         todo = [i for i, k in enumerate(keys) if k not in self.cache]
         if todo:
@@ -407,8 +409,6 @@ class _Objective:
                     preds = run_tasks(_predict_point, [_PointTask(self.model, p) for p in plist],
                                       self.executor, progress=False)
             else:
-                from .target_model import run_item
-
                 tasks, owners = [], []
                 for j, p in enumerate(plist):
                     ts = self.model.item_tasks(p)
@@ -546,11 +546,7 @@ def calibrate(target: Target, fit: Sequence[str],
               progress: bool = False) -> CalibrationResult:
     """Fit ``fit`` (dotted names) to ``target`` starting from ``params`` (default: the
     defaults); see the module docstring. ``executor``: an existing Executor (not shut down),
-    else one from :func:`solver.parallel.make_executor` (``workers``, ``dask_address``)."""
-    from scipy.optimize import least_squares
-
-    from .parallel import executor_kind, make_executor, warm_worker
-
+    else one from :func:`solver.sweeps.parallel.make_executor` (``workers``, ``dask_address``)."""
     base = params if params is not None else ModelParams()
     setup = prepare_fit(base, fit, bounds)
     model = TargetModel(target, mode, tol_m=tol_m)
@@ -585,9 +581,6 @@ def calibrate(target: Target, fit: Sequence[str],
         if confirm and model.mode == "fast":
             t1 = time.perf_counter()
             full = TargetModel(target, "full", tol_m=tol_m, max_depth_m=model.max_depth_m)
-            from .parallel import run_tasks
-            from .target_model import run_item
-
             start = after_vals if isinstance(target, ThresholdTarget) else None
             tasks = full.item_tasks(fitted, start)
             order = sorted(range(len(tasks)), key=lambda i: -tasks[i].cost())
@@ -614,8 +607,6 @@ def calibrate(target: Target, fit: Sequence[str],
         return run(executor)
     w = workers
     if w is None and dask_address is None:
-        from .parallel import default_workers
-
         w = default_workers()
     warm_mode = "full" if (mode == "full" or confirm) else "fast"  # kernels loaded per worker
     with make_executor(w, dask_address, initializer=warm_worker,
@@ -630,10 +621,6 @@ def write_fitted(result: CalibrationResult, path: Any, command: str | None = Non
     every parameter (default), or with ``only_fitted`` just the fitted ones (a partial file:
     loaded with :func:`solver.params.load_params`, every other parameter takes its default;
     ValueError if the fit did not start from the defaults)."""
-    import yaml
-
-    from .atomic_io import atomic_write_text
-
     if only_fitted and result.start_params != ModelParams():
         raise ValueError("only the fitted values can be written when the fit starts from the "
                          "defaults (the start set's other values would be lost)")

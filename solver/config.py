@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 from numba import njit
 
 #: Options of every solver kernel: cached on disk so a second process starts warm; no fastmath
@@ -9,7 +11,7 @@ from numba import njit
 JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False}
 
 
-def jit(func):
+def jit(func) -> Callable[..., Any]:
     """``@njit`` with the project's options."""
     return njit(**JIT_OPTIONS)(func)
 
@@ -19,6 +21,6 @@ def jit(func):
 FAST_JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": True}
 
 
-def jit_fast(func):
+def jit_fast(func) -> Callable[..., Any]:
     """``@njit`` with the fast evaluator's options."""
     return njit(**FAST_JIT_OPTIONS)(func)

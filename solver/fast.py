@@ -18,8 +18,13 @@ Y(k) = H_eff(k) U(k), H_eff(k) = sum_w H_w(w = v k) exp(i k x_w), U the four rai
 
 A section's profile is taken relative to the chord between its end values (a uniform
 settlement or a constant grade excites nothing) and zero-padded so the response dies out before
-the FFT wraps. Where the linear model cannot hold (wheel unloading near 1: contact loss) the
-result says so in ``contact_loss`` instead of guessing.
+the FFT wraps. Where a wheel loses contact the linear model cannot hold; the result says so
+in ``contact_lost``, by the full solver's definition (:func:`solver.indices.contact_lost`: the
+low-passed wheel load P0 + dP below :data:`solver.indices.CONTACT_LOSS_LOAD_N`, i.e. a peak
+unloading above :func:`solver.indices.contact_loss_unloading` of the static load).
+
+Input (:meth:`FastEvaluator.evaluate` and the other entry points): sections at least the car's
+wheel span long, on a grid that carries the kept band (:func:`check_grid_band`).
 
 Judged range: the output histories are the irfft of the kept band on a coarser grid, n_out
 samples over the FFT period of n input samples, so output sample j has the front wheelset at
@@ -47,6 +52,7 @@ window instead of ~45.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -55,26 +61,78 @@ import scipy.fft as sfft
 
 from . import indices as ix
 from .config import jit, jit_fast
+from .contact import contact_rows, hertz_stiffness
+from .excitation import build_excitation, run_geometry
 from .model import CoupledModel, build_model
 from .params import ModelParams
+from .settlement import NoSettlement
 from .track import shape_functions
 from .validation import check_range
+from .vehicle import BODY, PITCH, Z
 
-#: Unloading above which the linear model is flagged as invalid (contact loss likely).
-CONTACT_LOSS_UNLOADING = 0.8
+#: output channel of the car-body acceleration at the centre (channel 0: above the front bogie)
+OUT_ACC_CENTRE = 1
 
-OUT_ACC_FRONT, OUT_ACC_CENTRE = 0, 1
+#: Shortest wavelength of the model's excitation (m): the German-spectrum irregularity is
+#: drawn over wavelengths 1-80 m (spec section 5, "customary for metros"; the
+#: ``wavelength_min_m`` default of :mod:`solver.irregularity`). A profile grid with
+#: dx <= EXCITATION_WAVELENGTH_MIN_M / 2 carries all of it (:func:`check_grid_band`).
+EXCITATION_WAVELENGTH_MIN_M = 1.0
 
 
 @dataclass
 class FastResult:
-    """Peaks per section (arrays of shape (n_sections,)), SI units, 20 Hz low-passed."""
+    """Peaks per section (arrays of shape (n_sections,)), SI units, 20 Hz low-passed.
+
+    Fields: the indices :data:`solver.indices.FAST_INDEX_NAMES`, with the names and meaning
+    of ``SimulationResult.indices`` (peak |car-body acceleration| above the front bogie and
+    at the centre, m/s^2; wheel unloading rate dP/P0 and derailment coefficient Q/P, -), and
+    the contact-loss flag ``contact_lost`` (:data:`solver.indices.CONTACT_LOST_NAME`; the
+    same definition as the full solver's, :func:`solver.indices.contact_lost`).
+    ``contact_loss`` is an alias of ``contact_lost`` (its name before issue 8).
+
+    The index arrays are the evaluator's peaks as computed (the environments read them):
+    where ``contact_lost`` is True the linear model has extrapolated past the loss, so
+    ``wheel_unloading`` may exceed 1 and ``derailment_coefficient`` is only the bounded
+    |Q| / max(P, CONTACT_LOSS_LOAD_N). :attr:`indices` and :meth:`section` report them as
+    the full solver does: unloading 1 and Q/P NaN (undefined) there.
+    """
 
     car_body_acc_front: np.ndarray
     car_body_acc_centre: np.ndarray
     wheel_unloading: np.ndarray
     derailment_coefficient: np.ndarray
-    contact_loss: np.ndarray
+    contact_lost: np.ndarray
+
+    @property
+    def contact_loss(self) -> np.ndarray:
+        """Alias of :attr:`contact_lost` (the flag's name before issue 8)."""
+        return self.contact_lost
+
+    @property
+    def indices(self) -> dict[str, np.ndarray]:
+        """{name: (n_sections,) array} for :data:`solver.indices.FAST_INDEX_NAMES`, as
+        ``SimulationResult.indices`` reports them: where contact is lost, wheel unloading 1
+        and the indices of :data:`solver.indices.UNDEFINED_WHEN_CONTACT_LOST` NaN."""
+        lost = np.asarray(self.contact_lost, bool)
+        out = {k: np.array(getattr(self, k), dtype=float) for k in ix.FAST_INDEX_NAMES}
+        out["wheel_unloading"][lost] = 1.0
+        for k in ix.UNDEFINED_WHEN_CONTACT_LOST:
+            out[k][lost] = np.nan
+        return out
+
+    def section(self, i: int) -> dict[str, float | bool]:
+        """Section i's indices (as :attr:`indices`, floats) and ``contact_lost`` (bool): the
+        shape of ``SimulationResult.indices`` plus its flag."""
+        d: dict[str, float | bool] = {k: float(v[i]) for k, v in self.indices.items()}
+        d[ix.CONTACT_LOST_NAME] = bool(self.contact_lost[i])
+        return d
+
+
+if tuple(f.name for f in dataclasses.fields(FastResult)) != (ix.FAST_INDEX_NAMES
+                                                             + (ix.CONTACT_LOST_NAME,)):
+    raise ImportError("FastResult's fields must be solver.indices.FAST_INDEX_NAMES + "
+                      "(CONTACT_LOST_NAME,)")
 
 
 def track_receptance(model: CoupledModel, omega: np.ndarray) -> np.ndarray:
@@ -95,29 +153,13 @@ def track_receptance(model: CoupledModel, omega: np.ndarray) -> np.ndarray:
 
 
 def _contact_rows(model: CoupledModel):
-    """Kinematic rows of every wheel (index 2w + side) on the vehicle DOFs."""
+    """Kinematic rows of every wheel (index 2w + side) on the vehicle DOFs
+    (:func:`solver.contact.contact_rows`, the kernel's contact kinematics): Tz the contact
+    point's vertical position z_w + s b phi_w, Yc its lateral one y_w - r0 phi_w, Xs the
+    longitudinal slip displacement r0 beta - s b psi, Psi the yaw psi_w; sides the sign s."""
     vm = model.vehicle
-    n = vm.n_dof
-    r0 = model.params.vehicle.wheel_radius_m
-    b = model.params.track.half_contact_distance_m
-    nw = 2 * vm.wheelset_dof.shape[0]
-    Tz = np.zeros((nw, n))   # z_w + s b phi_w (contact vertical position)
-    Yc = np.zeros((nw, n))   # y_w - r0 phi_w (contact lateral position)
-    Xs = np.zeros((nw, n))   # r0 beta - s b psi (longitudinal slip displacement)
-    Psi = np.zeros((nw, n))  # psi_w
-    for w in range(vm.wheelset_dof.shape[0]):
-        iy, iz, iphi, ipsi, ibeta = vm.wheelset_dof[w]
-        for side, s in enumerate((-1.0, 1.0)):
-            k = 2 * w + side
-            Tz[k, iz] = 1.0
-            Tz[k, iphi] = s * b
-            Yc[k, iy] = 1.0
-            Yc[k, iphi] = -r0
-            Xs[k, ibeta] = r0
-            Xs[k, ipsi] = -s * b
-            Psi[k, ipsi] = 1.0
-    sides = np.tile([-1.0, 1.0], nw // 2)
-    return Tz, Yc, Xs, Psi, sides
+    return contact_rows(vm.wheelset_dof, vm.n_dof, model.params.track.half_contact_distance_m,
+                        model.params.vehicle.wheel_radius_m)
 
 
 def frequency_response(model: CoupledModel, speed_m_s: float, omega: np.ndarray) -> np.ndarray:
@@ -137,7 +179,7 @@ def frequency_response(model: CoupledModel, speed_m_s: float, omega: np.ndarray)
     Tz, Yc, Xs, Psi, s = _contact_rows(model)
     nw = Tz.shape[0]
     P0 = model.static_wheel_load_N.reshape(-1)
-    kH = 1.5 * P0 ** (1 / 3) / model.hertz_G
+    kH = hertz_stiffness(P0, model.hertz_G)  # 3/2 P0^(1/3) / G
     nb = omega.size
     alpha = track_receptance(model, omega)
     kc = np.linalg.solve(np.eye(nw)[None] + kH[None, :, None] * alpha,
@@ -174,8 +216,8 @@ def frequency_response(model: CoupledModel, speed_m_s: float, omega: np.ndarray)
     X[ok] = np.linalg.solve(dyn[ok], rhs[ok])
     d2 = p.vehicle.half_bogie_distance_m
     w2 = -(omega ** 2)[:, None]
-    acc_front = w2 * (X[:, 1, :] - d2 * X[:, 3, :])
-    acc_centre = w2 * X[:, 1, :]
+    acc_front = w2 * (X[:, BODY + Z, :] - d2 * X[:, BODY + PITCH, :])
+    acc_centre = w2 * X[:, BODY + Z, :]
     dP = P_x @ X + np.concatenate([P_e, np.zeros((nb, nw, nw))], axis=2)
     dQ = Q_x @ X + np.concatenate([Q_ez, Q_ey], axis=2)
     H = np.concatenate([acc_front[:, None], acc_centre[:, None], dP, dQ], axis=1)
@@ -304,6 +346,50 @@ def judged_range(judge_from_m: float | None, judge_to_m: float | None,
     hi = length_m if judge_to_m is None else check_range(
         "judge_to_m", judge_to_m, lo, length_m, low_inclusive=False)
     return lo, hi
+
+
+def check_grid_band(speed_kmh: float, dx_m: float, f_max_hz: float) -> None:
+    """Raise ValueError unless a profile grid ``dx_m`` (m) carries the band the fast
+    evaluator keeps at ``speed_kmh`` (km/h).
+
+    A profile sampled every dx carries wavelengths down to 2 dx, i.e. frequencies up to its
+    Nyquist frequency f_N = v / (2 dx) at speed v (m/s). The evaluator keeps f <= f_max
+    (``FastEvaluator.f_max_hz``), and the model's excitation has no wavelength below
+    lambda_min = :data:`EXCITATION_WAVELENGTH_MIN_M` (frequencies up to v / lambda_min).
+    The grid is refused when
+
+        f_N = v / (2 dx) < min(f_max, v / lambda_min)      (1e-9 relative slack)
+
+    i.e. when it cuts the kept band inside the excitation's band: accepted for
+    dx <= max(v / (2 f_max), lambda_min / 2), so any dx <= 0.5 m at every speed, a coarser
+    one only where v / (2 dx) >= f_max. Measured (German low irregularity, 10-40 m troughs,
+    profile decimated from 0.05 m): a 0.5 m grid is within 2 % of the fine one from 25 to
+    110 km/h, a 1 m grid 12 % low on unloading at 80 km/h and a 2 m grid 19 %.
+    """
+    v = speed_kmh / 3.6
+    f_nyq = v / (2.0 * dx_m)
+    need = min(f_max_hz, v / EXCITATION_WAVELENGTH_MIN_M)
+    if f_nyq < need * (1.0 - 1e-9):
+        dx_max = max(v / (2.0 * f_max_hz), EXCITATION_WAVELENGTH_MIN_M / 2.0)
+        raise ValueError(
+            f"dx_m={dx_m!r} is out of range at speed_kmh={speed_kmh:g}: must be <= {dx_max:.4g} m "
+            f"(the grid's Nyquist frequency v/(2 dx_m) = {f_nyq:.3g} Hz must reach min(f_max_hz "
+            f"= {f_max_hz:g} Hz, v/{EXCITATION_WAVELENGTH_MIN_M:g} m = "
+            f"{v / EXCITATION_WAVELENGTH_MIN_M:.3g} Hz), else the kept band is cut and the "
+            "peaks come out low)")
+
+
+def check_section_length(n_x: int, dx_m: float, span_m: float, name: str = "profiles") -> None:
+    """Raise ValueError unless a section of ``n_x`` samples every ``dx_m`` is at least the
+    car's wheel span ``span_m`` long: (n_x - 1) dx_m >= span_m (the rows of the input are
+    sections; a shorter "section" is usually a transposed (n_x, n_sections) array)."""
+    length = (n_x - 1) * dx_m
+    if n_x < 2 or length < span_m * (1.0 - 1e-12):
+        raise ValueError(
+            f"{name} have n_x={n_x} samples every dx_m={dx_m:g} m: the section length "
+            f"(n_x - 1) dx_m = {length:g} m is out of range: must be >= the car's wheel span "
+            f"{span_m:g} m (rows are sections, columns samples along the track: is the array "
+            "transposed, (n_x, n_sections)?)")
 
 
 def judged_samples(judge_from_m: float, judge_to_m: float, spacing_m: float,
@@ -452,11 +538,24 @@ def checked_runs(speeds_kmh, dx_m: float, profiles_m, judge_ranges_m, *,
 
 
 def split_runs(offsets: np.ndarray, acc_f: np.ndarray, acc_c: np.ndarray, unload: np.ndarray,
-               qp: np.ndarray, contact_loss: np.ndarray) -> list[FastResult]:
+               qp: np.ndarray, contact_lost: np.ndarray) -> list[FastResult]:
     """One :class:`FastResult` per run from flat arrays over all ranges (run r: entries
     offsets[r]:offsets[r + 1])."""
-    return [FastResult(acc_f[a:b], acc_c[a:b], unload[a:b], qp[a:b], contact_loss[a:b])
+    return [FastResult(acc_f[a:b], acc_c[a:b], unload[a:b], qp[a:b], contact_lost[a:b])
             for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist())]
+
+def _section_rows(name: str, value) -> np.ndarray:
+    """``value`` as a 2-D float array (n_sections, n_x), or ValueError naming ``name``."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} could not be converted to a float array: must be 2-D "
+                         "(n_sections, n_x)") from None
+    if a.ndim != 2:
+        raise ValueError(f"{name} has shape {a.shape}: must be 2-D (n_sections, n_x), one row "
+                         "per section (one section: profile[None, :])")
+    return a
+
 
 def checked_rows(speeds_kmh, profiles_m) -> tuple[np.ndarray, np.ndarray]:
     """(speeds (ns,), profiles (ns, 4, n_x)) of an ``evaluate_rows`` call, shapes checked."""
@@ -469,6 +568,26 @@ def checked_rows(speeds_kmh, profiles_m) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"speeds_kmh has {speeds.size} entries: must have one per row "
                          f"of profiles_m ({u.shape[0]})")
     return speeds, u
+
+
+def _instance_lru_cache(maxsize: int):
+    """``functools.lru_cache`` for a method with one cache per instance (in the instance's
+    ``_method_caches``, dropped when pickled): an lru_cache on the class would keep every
+    instance it has seen alive through its keys and share one size bound among them."""
+    def decorate(method):
+        name = method.__name__
+
+        @functools.wraps(method)
+        def cached(self, *args, **kwargs):
+            caches = self.__dict__.setdefault("_method_caches", {})
+            cache = caches.get(name)
+            if cache is None:
+                cache = caches[name] = functools.lru_cache(maxsize=maxsize)(functools.partial(method, self))
+            return cache(*args, **kwargs)
+
+        return cached
+
+    return decorate
 
 
 class FastEvaluator:
@@ -500,13 +619,36 @@ class FastEvaluator:
         self._Q0 = -cp.kalker_f23_Nm * s * cp.conicity / self.params.vehicle.wheel_radius_m \
             - s * P0 * np.tan(cp.conicity)
         self._span = float(-self.model.wheelset_x_m.min())
+        #: peak unloading above which contact is lost (the full solver's definition,
+        #: :func:`solver.indices.contact_loss_unloading`; the smallest over the wheels, whose
+        #: static loads differ by < 1e-4)
+        self.contact_loss_unloading = float(np.min(ix.contact_loss_unloading(P0)))
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state.pop("_method_caches", None)  # the per-instance caches are rebuilt on use
+        return state
+
+    @property
+    def wheel_span_m(self) -> float:
+        """Distance from the front to the rear wheelset (m): the shortest section accepted."""
+        return self._span
+
+    def _contact_lost(self, unload: np.ndarray) -> np.ndarray:
+        """Contact-loss flags of peak unloadings (:func:`solver.indices.contact_lost` on
+        P0 (1 - unloading))."""
+        return unload > self.contact_loss_unloading
+
+    def check_grid(self, speed_kmh: float, dx_m: float) -> None:
+        """:func:`check_grid_band` with this evaluator's f_max."""
+        check_grid_band(speed_kmh, dx_m, self.f_max_hz)
 
     def n_fft(self, n_x: int, dx_m: float, speed_kmh: float) -> int:
         """FFT length on the input grid: profile + wheel span + settle distance."""
         pad = self._span + self.settle_s * speed_kmh / 3.6
         return sfft.next_fast_len(n_x + int(np.ceil(pad / dx_m)), real=True)
 
-    @functools.lru_cache(maxsize=128)
+    @_instance_lru_cache(maxsize=128)
     def _response(self, speed_key: float, n: int, dx_m: float) -> np.ndarray:
         """Folded, filtered response H_eff (4, n_out, n_kept) (complex64) for bins up to f_max."""
         v = speed_key / 3.6
@@ -525,10 +667,13 @@ class FastEvaluator:
             Heff[:, :, side] = np.einsum("jow,jw->jo", H[:, :, cols_v], phase)
             Heff[:, :, 2 + side] = np.einsum("jow,jw->jo", H[:, :, nw + cols_v], phase)
         f = omega / (2 * np.pi)
-        Heff *= (1.0 / (1.0 + (f / ix.CAR_BODY_FILTER_HZ) ** 8))[:, None, None]
+        # the indices' zero-phase low-pass (solver.indices.lowpass_gain, FILTER_ORDER): car
+        # body channels at CAR_BODY_FILTER_HZ, wheel forces at WHEEL_FORCE_FILTER_HZ
+        Heff[:, :2, :] *= ix.lowpass_gain(f, ix.CAR_BODY_FILTER_HZ)[:, None, None]
+        Heff[:, 2:, :] *= ix.lowpass_gain(f, ix.WHEEL_FORCE_FILTER_HZ)[:, None, None]
         return np.ascontiguousarray(np.transpose(Heff, (2, 1, 0))).astype(np.complex64)  # (4, n_out, nk)
 
-    @functools.lru_cache(maxsize=128)
+    @_instance_lru_cache(maxsize=128)
     def _chord_spectra(self, n_x: int, n: int, nk: int) -> tuple[np.ndarray, np.ndarray]:
         """rfft of the end-chord basis: ones and a 0..1 ramp over the n_x profile samples."""
         t = np.linspace(0.0, 1.0, n_x)
@@ -536,7 +681,7 @@ class FastEvaluator:
         f1 = sfft.rfft(t, n=n)[:nk]
         return f0.astype(np.complex64), f1.astype(np.complex64)
 
-    @functools.lru_cache(maxsize=128)
+    @_instance_lru_cache(maxsize=128)
     def _run_plan(self, speed_kmh: float, n_x: int, dx_m: float) -> tuple:
         """What :meth:`evaluate` derives from (speed, n_x, dx) before its FFTs: (n, H, f0, f1,
         n_out, scale, P0 / scale, Q0 / scale, min_load / scale), the same values."""
@@ -549,15 +694,23 @@ class FastEvaluator:
         return (n, H, f0, f1, n_out, scale, self._P0 / scale, self._Q0 / scale,
                 ix.DEFAULT_MIN_LOAD_N / scale)
 
-    def evaluate(self, speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray,
+    def evaluate(self, speed_kmh: float, *, dx_m: float, vertical_left_m: np.ndarray,
                  vertical_right_m: np.ndarray, lateral_left_m: np.ndarray | None = None,
-                 lateral_right_m: np.ndarray | None = None, *,
+                 lateral_right_m: np.ndarray | None = None,
                  judge_from_m: float | None = None,
                  judge_to_m: float | None = None) -> FastResult:
         """Evaluate sections given as arrays (n_sections, n_x) sampled every ``dx_m``.
 
-        Row i of each array is section i's rail profile (m, vertical positive downward,
-        lateral positive to the right) along the track, in the direction of travel.
+        Every argument after ``speed_kmh`` is keyword-only. Row i of each array is section
+        i's rail profile (m, vertical positive downward, lateral positive to the right) along
+        the track, in the direction of travel (lateral None = zero).
+
+        Refused with a ValueError naming the argument, its value and the allowed range:
+        ``speed_kmh`` outside 5-400 km/h, ``dx_m`` outside 1e-3-2 m or too coarse for the
+        kept band at this speed (:func:`check_grid_band`), arrays that are not 2-D
+        (n_sections, n_x) (one section: ``profile[None, :]``) or differ in shape, non-finite
+        values, and sections shorter than the car's wheel span (n_x - 1) dx_m <
+        :attr:`wheel_span_m` (a transposed (n_x, n_sections) array ends here).
 
         ``judge_from_m``, ``judge_to_m``: take the peaks only over output samples with the
         front wheelset between these distances X past the first profile sample (0 <= from <
@@ -584,7 +737,7 @@ class FastEvaluator:
         acc_c *= scale
         return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
                           wheel_unloading=unload, derailment_coefficient=qp,
-                          contact_loss=unload >= CONTACT_LOSS_UNLOADING)
+                          contact_lost=self._contact_lost(unload))
 
     def evaluate_rows(self, speeds_kmh, dx_m: float, profiles_m: np.ndarray, *,
                       judge_from_m: float | None = None,
@@ -605,8 +758,10 @@ class FastEvaluator:
             return FastResult(e, e, e, e, np.zeros(0, bool))
         for v in np.unique(speeds):
             check_range("speed_kmh", float(v), 5.0, 400.0)
+            self.check_grid(float(v), dx_m)
         if u.shape[2] < 2:
             raise ValueError(f"profiles have n_x={u.shape[2]} samples: need >= 2")
+        check_section_length(u.shape[2], dx_m, self._span, "profiles_m rows")
         u = np.ascontiguousarray(u, dtype=np.float32)
         if not np.all(np.isfinite(u)):
             raise ValueError("profiles contain non-finite values")
@@ -641,7 +796,7 @@ class FastEvaluator:
             qp[rows] = r[3]
         return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
                           wheel_unloading=unload, derailment_coefficient=qp,
-                          contact_loss=unload >= CONTACT_LOSS_UNLOADING)
+                          contact_lost=self._contact_lost(unload))
 
     def evaluate_runs(self, speeds_kmh, dx_m: float, profiles_m, judge_ranges_m
                       ) -> list[FastResult]:
@@ -662,10 +817,13 @@ class FastEvaluator:
         (and :meth:`evaluate_rows`' when the FFT length is the same, i.e. the row's speed is
         the highest of that call).
         """
-        c = checked_runs(speeds_kmh, dx_m, profiles_m, judge_ranges_m, check_finite=False)
+        c = checked_runs(speeds_kmh, dx_m, profiles_m, judge_ranges_m, min_length_m=self._span,
+                         check_finite=False)
         n_runs = len(c.profiles_m)
         if n_runs == 0:
             return []
+        for v in np.unique(c.speeds_kmh):
+            self.check_grid(float(v), c.dx_m)
         dx_m = c.dx_m
         off = c.offsets
         n_tot = int(off[-1])
@@ -705,12 +863,13 @@ class FastEvaluator:
             scales[idx] = scale
         acc_f *= scales
         acc_c *= scales
-        return split_runs(off, acc_f, acc_c, unload, qp, unload >= CONTACT_LOSS_UNLOADING)
+        return split_runs(off, acc_f, acc_c, unload, qp, self._contact_lost(unload))
 
-    def histories(self, speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray,
+    def histories(self, speed_kmh: float, *, dx_m: float, vertical_left_m: np.ndarray,
                   vertical_right_m: np.ndarray, lateral_left_m: np.ndarray | None = None,
                   lateral_right_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(X_m, y): the filtered output histories that :meth:`evaluate` reduces to peaks.
+        """(X_m, y): the filtered output histories that :meth:`evaluate` reduces to peaks
+        (the same keyword-only arguments and checks).
 
         X_m (n_out,): front-wheelset distance past the first profile sample,
         X_j = j dx_m n / n_out over the FFT period n dx_m (circular: X_j - n dx_m for the
@@ -725,16 +884,16 @@ class FastEvaluator:
         n_out = y.shape[2]
         return np.arange(n_out) * (dx_m * n / n_out), y.astype(float) * (n_out / n)
 
-    @staticmethod
-    def _checked(speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
+    def _checked(self, speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
                  lateral_right_m) -> tuple[float, float, np.ndarray]:
-        """Checked speed, grid step and the profiles stacked as u (ns, 4, n_x) float32."""
+        """Checked speed, grid step and the profiles stacked as u (ns, 4, n_x) float32 (the
+        checks of :meth:`evaluate`)."""
         speed_kmh = check_range("speed_kmh", speed_kmh, 5.0, 400.0)
         dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
-        zl = np.atleast_2d(np.asarray(vertical_left_m, float))
-        zr = np.atleast_2d(np.asarray(vertical_right_m, float))
-        yl = np.zeros_like(zl) if lateral_left_m is None else np.atleast_2d(np.asarray(lateral_left_m, float))
-        yr = np.zeros_like(zl) if lateral_right_m is None else np.atleast_2d(np.asarray(lateral_right_m, float))
+        zl = _section_rows("vertical_left_m", vertical_left_m)
+        zr = _section_rows("vertical_right_m", vertical_right_m)
+        yl = np.zeros_like(zl) if lateral_left_m is None else _section_rows("lateral_left_m", lateral_left_m)
+        yr = np.zeros_like(zl) if lateral_right_m is None else _section_rows("lateral_right_m", lateral_right_m)
         if not (zl.shape == zr.shape == yl.shape == yr.shape):
             raise ValueError(f"profile shapes differ: {zl.shape}, {zr.shape}, {yl.shape}, {yr.shape}")
         if zl.shape[1] < 2:
@@ -742,6 +901,8 @@ class FastEvaluator:
         u = np.stack([zl, zr, yl, yr], axis=1).astype(np.float32)  # (ns, 4, n_x)
         if not np.all(np.isfinite(u)):
             raise ValueError("profiles contain non-finite values")
+        check_section_length(zl.shape[1], dx_m, self._span)
+        self.check_grid(speed_kmh, dx_m)
         return speed_kmh, dx_m, u
 
     def _histories(self, speed_kmh: float, dx_m: float, u: np.ndarray) -> tuple[np.ndarray, int]:
@@ -1110,9 +1271,12 @@ class LineEvaluator:
         for v in self.levels_kmh:
             check_range("speed_kmh", float(v), 5.0, 400.0)
         self.dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
+        for v in self.levels_kmh:
+            fe.check_grid(float(v), self.dx_m)
         self.n_x = int(n_x)
         if self.n_x < 2:
             raise ValueError(f"n_x={n_x!r}: need >= 2 samples")
+        check_section_length(self.n_x, self.dx_m, fe.wheel_span_m, "windows")
         self.n_rows = int(n_rows)
         if self.n_rows < 1:
             raise ValueError(f"n_rows={n_rows!r}: need >= 1 row")
@@ -1292,7 +1456,7 @@ class LineEvaluator:
                            g["t"], g["q"], acc_f, acc_c, unload, qp)
         return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
                           wheel_unloading=unload, derailment_coefficient=qp,
-                          contact_loss=unload >= CONTACT_LOSS_UNLOADING)
+                          contact_lost=self.fe._contact_lost(unload))
 
 
 @functools.lru_cache(maxsize=8)
@@ -1304,14 +1468,14 @@ def evaluator_for(params: ModelParams) -> FastEvaluator:
 def fast_indices(speed_kmh: float, settlement=None, irregularity=None, seed: int | None = None,
                  params: ModelParams | None = None) -> FastResult:
     """The fast evaluator on exactly the excitation :func:`solver.simulate.simulate` builds
-    (same run geometry, rail-on-fasteners deformation, irregularity sample and taper)."""
-    from .settlement import NoSettlement
-    from .simulate import build_excitation, run_geometry
-
+    (same run geometry, rail-on-fasteners deformation, irregularity sample and taper:
+    :func:`solver.excitation.build_excitation`)."""
     params = params or ModelParams()
     settlement = settlement or NoSettlement()
     fe = evaluator_for(params)
     x0, dist = run_geometry(fe.model, settlement, None, None, None)
     exc = build_excitation(fe.model, settlement, irregularity, seed, x0, dist)
-    return fe.evaluate(speed_kmh, exc.dx_m, exc.vertical_left_m, exc.vertical_right_m,
-                       exc.lateral_left_m, exc.lateral_right_m)
+    return fe.evaluate(speed_kmh, dx_m=exc.dx_m, vertical_left_m=exc.vertical_left_m[None],
+                       vertical_right_m=exc.vertical_right_m[None],
+                       lateral_left_m=exc.lateral_left_m[None],
+                       lateral_right_m=exc.lateral_right_m[None])

@@ -5,7 +5,7 @@ profile arrays in, one :class:`solver.fast.FastResult` entry per row out) and ru
 :func:`solver.simulate.simulate_arrays` on every row: the profile referred to its end chord,
 the front wheelset from the first sample to the last, peaks of the 20 Hz low-passed histories
 over the judged range of front-wheelset positions. Rows run in this process or as tasks on any
-:class:`concurrent.futures.Executor` (:func:`solver.parallel.make_executor`); every task runs
+:class:`concurrent.futures.Executor` (:func:`solver.sweeps.parallel.make_executor`); every task runs
 with one BLAS thread, so the results do not depend on the executor.
 
 :meth:`FullEvaluator.evaluate_runs` is :meth:`solver.fast.FastEvaluator.evaluate_runs` on the
@@ -13,11 +13,14 @@ full solver: one task (:func:`evaluate_run`) per run of sections, ONE integratio
 (:func:`solver.simulate.simulate_arrays_ranges`), the histories filtered once, then the peaks
 and contact_lost per judged range.
 
-``contact_loss`` has the fast evaluator's definition, wheel unloading >=
-:data:`solver.fast.CONTACT_LOSS_UNLOADING`, OR'ed with the full solver's own
-``contact_lost`` (a low-passed wheel load below :data:`solver.indices.DEFAULT_MIN_LOAD_N` in
-the judged range): the full solver integrates through a loss of contact, but a result flagged
-here is one the fast evaluator would not vouch for either.
+``contact_lost`` is the full solver's flag, which has the one definition both evaluators share
+(:func:`solver.indices.contact_lost`: a low-passed wheel load below
+:data:`solver.indices.CONTACT_LOSS_LOAD_N` in the judged range). Where it is True the index
+arrays hold what the fast evaluator's do there (see :class:`solver.fast.FastResult`): the
+unloading at or above the contact-loss unloading (the full solver reports 1) and the bounded
+Q/P |Q| / max(P, CONTACT_LOSS_LOAD_N) (:func:`solver.simulate.bounded_derailment_coefficient`),
+so that the arrays stay finite for the environments; ``FastResult.indices`` gives Q/P NaN
+(undefined) there, as ``SimulationResult.indices`` does.
 """
 
 from __future__ import annotations
@@ -27,12 +30,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fast import CONTACT_LOSS_UNLOADING, FastResult, checked_rows, checked_runs, judged_range
+from . import indices as ix
+from .fast import FastResult, _section_rows, checked_rows, checked_runs, judged_range
 from .model import MODES, build_model
-from .parallel import blas_threads, run_tasks
 from .params import ModelParams
-from .simulate import (SPEED_RANGE_KMH, check_profile_length, simulate_arrays,
-                       simulate_arrays_ranges)
+from .simulate import (
+    SPEED_RANGE_KMH,
+    bounded_derailment_coefficient,
+    check_profile_length,
+    simulate_arrays,
+    simulate_arrays_ranges,
+)
+from .sweeps.parallel import blas_threads, run_tasks
 from .validation import check_range
 
 __all__ = ["FullEvaluator", "RowTask", "RunTask", "evaluate_row", "evaluate_run"]
@@ -55,16 +64,18 @@ class RowTask:
 
 
 def evaluate_row(task: RowTask) -> tuple[float, float, float, float, bool]:
-    """(acc front, acc centre, unloading, Q/P, contact_lost) of one section, 20 Hz low-passed
-    peaks over the judged range (the executor task; one BLAS thread)."""
+    """(acc front, acc centre, unloading, Q/P, contact_lost) of one section
+    (:data:`solver.indices.FAST_INDEX_NAMES` and the flag), 20 Hz low-passed peaks over the
+    judged range (the executor task; one BLAS thread); Q/P bounded where contact is lost."""
     with blas_threads(1):  # bit-identical results whatever the executor
         r = simulate_arrays(task.speed_kmh, task.dx_m, task.vertical_left_m,
                             task.vertical_right_m, task.lateral_left_m, task.lateral_right_m,
                             params=task.params, mode=task.mode,
                             judge_from_m=task.judge_from_m, judge_to_m=task.judge_to_m)
-    ix = r.indices
-    return (ix["car_body_acc_front"], ix["car_body_acc_centre"], ix["wheel_unloading"],
-            ix["derailment_coefficient"], bool(r.contact_lost))
+        vals = dict(r.indices)
+        if r.contact_lost:
+            vals["derailment_coefficient"] = bounded_derailment_coefficient(r, r.judged_mask)
+    return (*(vals[k] for k in ix.FAST_INDEX_NAMES), bool(r.contact_lost))
 
 
 @dataclass(frozen=True)
@@ -88,20 +99,20 @@ def evaluate_run(task: RunTask) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     one BLAS thread; :func:`solver.simulate.simulate_arrays_ranges`)."""
     u = task.profiles_m
     with blas_threads(1):  # bit-identical results whatever the executor
-        _, judged = simulate_arrays_ranges(task.speed_kmh, task.dx_m, u[0], u[1], u[2], u[3],
-                                           judge_ranges_m=task.judge_ranges_m,
-                                           params=task.params, mode=task.mode)
-    cols = [[j.indices[k] for j in judged] for k in
-            ("car_body_acc_front", "car_body_acc_centre", "wheel_unloading",
-             "derailment_coefficient")]
+        res, judged = simulate_arrays_ranges(task.speed_kmh, task.dx_m, u[0], u[1], u[2], u[3],
+                                             judge_ranges_m=task.judge_ranges_m,
+                                             params=task.params, mode=task.mode)
+        vals = [dict(j.indices) for j in judged]
+        for v, j in zip(vals, judged):
+            if j.contact_lost:
+                v["derailment_coefficient"] = bounded_derailment_coefficient(res, j.mask)
+    cols = [[v[k] for v in vals] for k in ix.FAST_INDEX_NAMES]
     return (*(np.asarray(c, float) for c in cols),
             np.asarray([j.contact_lost for j in judged], bool))
 
 
 def _rows(name: str, value, shape: tuple[int, ...] | None) -> np.ndarray:
-    a = np.atleast_2d(np.asarray(value, float))
-    if a.ndim != 2:
-        raise ValueError(f"{name} has shape {a.shape}: must be (n_sections, n_x) or (n_x,)")
+    a = _section_rows(name, value)
     if shape is not None and a.shape != shape:
         raise ValueError(f"profile shapes differ: {name} has shape {a.shape}, "
                          f"vertical_left_m has {shape}")
@@ -117,7 +128,7 @@ class FullEvaluator:
     mode : solver mode, ``"full"``, ``"vertical"`` or ``"rigid"`` (see
         :func:`solver.simulate.simulate`).
     executor : a :class:`concurrent.futures.Executor` running one task per section (e.g. from
-        :func:`solver.parallel.make_executor`; not shut down here); None = a loop in this
+        :func:`solver.sweeps.parallel.make_executor`; not shut down here); None = a loop in this
         process.
     """
 
@@ -154,7 +165,7 @@ class FullEvaluator:
         its end chord, the front wheelset from its first sample to its last, the histories
         filtered once, then the peaks and contact_lost per range; range i gives exactly what
         :meth:`evaluate_rows` gives for that row judged over range i), one task per run on
-        the executor. ``contact_loss`` as in :meth:`evaluate`. Every input is checked
+        the executor. ``contact_lost`` as in :meth:`evaluate`. Every input is checked
         (each run at least the car's wheel span long) before any task is submitted.
         """
         model = build_model(self.params)
@@ -167,19 +178,17 @@ class FullEvaluator:
             out = [evaluate_run(t) for t in tasks]
         else:
             out = run_tasks(evaluate_run, tasks, self.executor, progress=False)
-        results = []
-        for acc_f, acc_c, unload, qp, lost in out:
-            results.append(FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
-                                      wheel_unloading=unload, derailment_coefficient=qp,
-                                      contact_loss=(unload >= CONTACT_LOSS_UNLOADING) | lost))
-        return results
+        return [FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
+                           wheel_unloading=unload, derailment_coefficient=qp, contact_lost=lost)
+                for acc_f, acc_c, unload, qp, lost in out]
 
-    def evaluate(self, speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray,
+    def evaluate(self, speed_kmh: float, *, dx_m: float, vertical_left_m: np.ndarray,
                  vertical_right_m: np.ndarray, lateral_left_m: np.ndarray | None = None,
-                 lateral_right_m: np.ndarray | None = None, *,
+                 lateral_right_m: np.ndarray | None = None,
                  judge_from_m: float | None = None,
                  judge_to_m: float | None = None) -> FastResult:
-        """Peaks per section (rows of (n_sections, n_x) arrays sampled every ``dx_m``).
+        """Peaks per section (rows of 2-D (n_sections, n_x) arrays sampled every ``dx_m``;
+        the arguments after ``speed_kmh`` keyword-only).
 
         As :meth:`solver.fast.FastEvaluator.evaluate`, except that judge_from_m = judge_to_m =
         None judges the run 0 <= X <= (n_x - 1) dx_m (the full solver stops when the front
@@ -218,5 +227,4 @@ class FullEvaluator:
         acc_f, acc_c, unload, qp = (np.asarray(c, float) for c in cols[:4])
         lost = np.asarray(cols[4], bool)
         return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
-                          wheel_unloading=unload, derailment_coefficient=qp,
-                          contact_loss=(unload >= CONTACT_LOSS_UNLOADING) | lost)
+                          wheel_unloading=unload, derailment_coefficient=qp, contact_lost=lost)

@@ -5,6 +5,7 @@ Spec: /work/shared/spec/solver.md section 7.
 - Car-body acceleration (m/s^2), low-passed at CAR_BODY_FILTER_HZ before peaks.
 - Derailment coefficient (Nadal) Q/P = |lateral| / vertical wheel-rail force.
 - Wheel unloading rate dP/P_s = (P_s - P)/P_s.
+- Contact loss: a low-passed wheel load below CONTACT_LOSS_LOAD_N (:func:`contact_lost`).
 - Sperling index W = 0.896 (a^3 F(f)/f)^0.1 per harmonic (a in cm/s^2), W = (sum W_i^10)^0.1.
 Report raw peaks alongside filtered ones (callers use `peak_abs` on both).
 """
@@ -23,8 +24,19 @@ __all__ = [
     "DERAILMENT_COEFFICIENT_LIMIT",
     "CAR_BODY_FILTER_HZ",
     "WHEEL_FORCE_FILTER_HZ",
+    "FILTER_ORDER",
+    "CONTACT_LOSS_LOAD_N",
     "DEFAULT_MIN_LOAD_N",
+    "PEAK_INDEX_NAMES",
+    "SPERLING_INDEX_NAMES",
+    "INDEX_NAMES",
+    "FAST_INDEX_NAMES",
+    "CONTACT_LOST_NAME",
+    "UNDEFINED_WHEN_CONTACT_LOST",
+    "contact_lost",
+    "contact_loss_unloading",
     "lowpass",
+    "lowpass_gain",
     "sperling_weight",
     "sperling_single",
     "sperling_index",
@@ -43,9 +55,46 @@ DERAILMENT_COEFFICIENT_LIMIT = 0.8
 # Filtering before peaks (spec section 7): car body low-passed at 20 Hz, wheel forces at 20-25 Hz.
 CAR_BODY_FILTER_HZ = 20.0
 WHEEL_FORCE_FILTER_HZ = 20.0
+#: Order of the Butterworth low-pass before peaks, shared by the time-domain filter
+#: (:func:`lowpass`, run forward and backward) and the fast evaluator's response filter
+#: (:func:`lowpass_gain`): |H(f)|^2 = 1 / (1 + (f / f_c)^(2 FILTER_ORDER)).
+FILTER_ORDER = 4
 
-#: default floor of the vertical wheel force in Q/P (N); below it the wheel counts as unloaded
-DEFAULT_MIN_LOAD_N = 1.0e3
+#: Contact loss, ONE definition for the full solver and the fast evaluator: a wheel has lost
+#: contact where its wheel-rail normal force P, low-passed like every index
+#: (:data:`WHEEL_FORCE_FILTER_HZ`), falls below this load (N); see :func:`contact_lost`.
+CONTACT_LOSS_LOAD_N = 1.0e3
+
+#: floor of the vertical wheel force in the Q/P ratio (N): the contact-loss load (the ratio
+#: is undefined below it); kept under its old name
+DEFAULT_MIN_LOAD_N = CONTACT_LOSS_LOAD_N
+
+# --- the vocabulary of indices ------------------------------------------------------------
+#: Peak indices of a run, as named in ``SimulationResult.indices`` (filtered peaks) and
+#: ``raw_indices`` (unfiltered), in this order (the CLI table's): car-body vertical
+#: acceleration above the front bogie, at the centre, above the rear bogie (m/s^2), roll
+#: (rad/s^2) and lateral (m/s^2) acceleration, wheel unloading rate dP/P0 (-), derailment
+#: coefficient Q/P (-), wheelset lateral force (N), largest and smallest wheel load (N).
+PEAK_INDEX_NAMES = (
+    "car_body_acc_front", "car_body_acc_centre", "car_body_acc_rear", "car_body_roll_acc",
+    "car_body_lateral_acc", "wheel_unloading", "derailment_coefficient",
+    "wheelset_lateral_force", "wheel_load_max", "wheel_load_min",
+)
+#: Sperling indices of a run (``SimulationResult.indices`` only), vertical at the centre
+#: and lateral
+SPERLING_INDEX_NAMES = ("sperling_vertical", "sperling_lateral")
+#: Every index of a run: the keys of ``SimulationResult.indices``, in order
+INDEX_NAMES = PEAK_INDEX_NAMES + SPERLING_INDEX_NAMES
+#: The indices the fast evaluator computes: the fields of :class:`solver.fast.FastResult`
+#: (one array per index, one entry per section), with the same names and meaning
+FAST_INDEX_NAMES = ("car_body_acc_front", "car_body_acc_centre", "wheel_unloading",
+                    "derailment_coefficient")
+#: Name of the contact-loss flag in both results (``SimulationResult.contact_lost``,
+#: ``FastResult.contact_lost``, the ``contact_lost`` key of the JSON summary)
+CONTACT_LOST_NAME = "contact_lost"
+#: Indices that are undefined (NaN; null in JSON) where contact is lost: Q/P divides by the
+#: wheel load, which is zero there
+UNDEFINED_WHEN_CONTACT_LOST = ("derailment_coefficient",)
 
 _SPERLING_C = 0.896
 _M_S2_TO_CM_S2 = 100.0
@@ -76,10 +125,24 @@ def _out(a: np.ndarray):
 
 
 # --- filtering ----------------------------------------------------------------------------
-def lowpass(signal, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarray:
-    """Zero-phase Butterworth low-pass along the last axis (butter(output='sos') + sosfiltfilt).
+def lowpass_gain(f_hz, cutoff_hz: float, order: int | None = None) -> np.ndarray | np.generic:
+    """Magnitude response of :func:`lowpass`: |H(f)|^2 = 1 / (1 + (f / f_c)^(2 n)), the
+    Butterworth prototype of order n (default :data:`FILTER_ORDER`) applied forward and
+    backward (zero phase), f in Hz (vectorised). 0.5 at the cut-off. The digital filter
+    follows it for f well below the sampling rate (bilinear warping aside); the fast
+    evaluator applies it to its frequency response.
+    """
+    n = FILTER_ORDER if order is None else order
+    fc = _positive("cutoff_hz", cutoff_hz)
+    f = np.asarray(f_hz, dtype=float)
+    return _out(np.asarray(1.0 / (1.0 + (f / fc) ** (2 * n)), dtype=float))
 
-    The effective magnitude response is |H(f)|^2 (forward-backward pass). If
+
+def lowpass(signal, fs_hz: float, cutoff_hz: float, order: int | None = None) -> np.ndarray:
+    """Zero-phase Butterworth low-pass along the last axis (butter(output='sos') + sosfiltfilt),
+    of order ``order`` (default :data:`FILTER_ORDER`).
+
+    The effective magnitude response is |H(f)|^2 (forward-backward pass, :func:`lowpass_gain`). If
     cutoff_hz >= 0.45 fs_hz the filter would do nothing useful (or be ill-defined near Nyquist):
     a copy of the signal is returned unchanged. For signals shorter than sosfiltfilt's default
     edge padding (3 (2 n_sections + 1) samples) the padding is reduced to len - 1 samples, so
@@ -88,6 +151,8 @@ def lowpass(signal, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarra
     x = _finite_array("signal", signal, min_ndim=1)
     fs = _positive("fs_hz", fs_hz)
     fc = _positive("cutoff_hz", cutoff_hz)
+    if order is None:
+        order = FILTER_ORDER
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 20:
         raise ValueError(f"order={order!r} is out of range: must be an integer in [1, 20]")
     n = x.shape[-1]
@@ -104,7 +169,7 @@ def lowpass(signal, fs_hz: float, cutoff_hz: float, order: int = 4) -> np.ndarra
 
 
 # --- Sperling -----------------------------------------------------------------------------
-def sperling_weight(f, direction: str = "vertical"):
+def sperling_weight(f, direction: str = "vertical") -> np.ndarray | np.generic:
     """Sperling frequency weighting F(f), f in Hz (>= 0), vectorised.
 
     vertical: 0.325 f^2 (f <= 5.9), 400/f^2 (5.9 < f <= 20), 1 (f > 20);
@@ -126,7 +191,7 @@ def sperling_weight(f, direction: str = "vertical"):
     return _out(np.asarray(F, dtype=float))
 
 
-def sperling_single(a_m_s2, f_hz, direction: str = "vertical"):
+def sperling_single(a_m_s2, f_hz, direction: str = "vertical") -> np.ndarray | np.generic:
     """Sperling index of one harmonic: W = 0.896 (a^3 F(f)/f)^0.1, a = amplitude in cm/s^2.
 
     a_m_s2: acceleration amplitude (m/s^2, sign ignored); f_hz > 0. Vectorised (broadcast).
@@ -139,7 +204,7 @@ def sperling_single(a_m_s2, f_hz, direction: str = "vertical"):
     return _out(np.asarray(_SPERLING_C * (a**3 * F / f) ** 0.1, dtype=float))
 
 
-def sperling_index(acc_m_s2, fs_hz: float, direction: str = "vertical"):
+def sperling_index(acc_m_s2, fs_hz: float, direction: str = "vertical") -> np.ndarray | np.generic:
     """Sperling index of an acceleration record (m/s^2) sampled at fs_hz, along the last axis.
 
     De-mean, real FFT X_i (N samples); amplitudes A_i = 2|X_i|/N at f_i = i fs/N > 0 (|X_i|/N for
@@ -169,10 +234,50 @@ def sperling_index(acc_m_s2, fs_hz: float, direction: str = "vertical"):
 
 
 # --- safety indices -----------------------------------------------------------------------
-def wheel_unloading_rate(P_N, P_static_N):
+def contact_lost(P_N) -> np.ndarray | np.generic:
+    """True where a wheel has lost contact: P < :data:`CONTACT_LOSS_LOAD_N` (elementwise).
+
+    The one definition of contact loss, for the full solver (its wheel loads low-passed at
+    :data:`WHEEL_FORCE_FILTER_HZ`) and the fast evaluator (P0 + dP of its linear model, band
+    limited and low-passed the same way: :func:`contact_loss_unloading`).
+
+    Why a load and why 1 kN: in the Hertz law (spec section 6) P = (dz / G)^(3/2) for
+    dz > 0 and P = 0 otherwise, so the raw load of a wheel off the rail is exactly 0. The
+    indices are judged on low-passed loads (spec section 7), in which a loss shows as a dip
+    that reaches zero or undershoots it (filter ringing) and the fast evaluator's linear
+    model extrapolates to negative loads; neither is ever exactly 0. CONTACT_LOSS_LOAD_N =
+    1 kN, 1.3 % of the static wheel load P0 = 75.71 kN (spec section 3), separates "a wheel
+    carrying nothing" from "a strongly unloaded wheel": it is far above the float32 rounding
+    of the fast evaluator's histories (~1e-7 P0) and far below any load at which a wheel
+    still guides (the unloading limit 0.6 leaves 30 kN). In unloading terms contact is lost
+    above 1 - 1 kN / P0 = 0.987: a lost contact always exceeds the unloading limit
+    (:data:`WHEEL_UNLOADING_LIMIT`), i.e. it is a running-safety exceedance. The same load
+    is the floor of the Q/P ratio (:data:`DEFAULT_MIN_LOAD_N`); Q/P is undefined below it.
+    """
+    P = _finite_array("P_N", P_N)
+    return _out(np.asarray(P < CONTACT_LOSS_LOAD_N))
+
+
+def contact_loss_unloading(P_static_N) -> np.ndarray | np.generic:
+    """The wheel unloading rate above which contact is lost (:func:`contact_lost`):
+    1 - CONTACT_LOSS_LOAD_N / P_s, elementwise, P_static_N > 0 (N).
+
+    P = P_s (1 - dP/P_s) < CONTACT_LOSS_LOAD_N  <=>  dP/P_s > 1 - CONTACT_LOSS_LOAD_N / P_s
+    (0.987 for the static load of 75.71 kN). The fast evaluator flags contact loss where its
+    peak unloading exceeds this (:class:`solver.fast.FastEvaluator`).
+    """
+    Ps = _finite_array("P_static_N", P_static_N)
+    if np.any(Ps <= 0.0):
+        raise ValueError(f"P_static_N={P_static_N!r} is out of range: must be > 0 N")
+    return _out(np.asarray(1.0 - CONTACT_LOSS_LOAD_N / Ps, dtype=float))
+
+
+def wheel_unloading_rate(P_N, P_static_N) -> np.ndarray | np.generic:
     """Wheel unloading rate dP/P_s = (P_s - P)/P_s, elementwise (broadcast).
 
-    Positive = unloaded; 1 = contact lost (P = 0). P_static_N must be > 0.
+    Positive = unloaded; 1 = contact lost (P = 0). P_static_N must be > 0. Not clipped: a
+    low-passed load below zero gives more than 1 (the run's reported peak is clipped, see
+    :func:`solver.simulate.compute_indices`).
     """
     P = _finite_array("P_N", P_N)
     Ps = _finite_array("P_static_N", P_static_N)
@@ -191,10 +296,11 @@ class DerailmentCoefficient(NamedTuple):
 def derailment_coefficient(Q_N, P_N, min_load_N: float = DEFAULT_MIN_LOAD_N) -> DerailmentCoefficient:
     """Nadal derailment coefficient Q/P, never NaN or inf.
 
-    ratio = |Q| / max(P, min_load_N) elementwise (broadcast); contact_lost = P < min_load_N.
-    Where contact_lost is True the ratio is only a bounded placeholder (|Q|/min_load_N): the
-    wheel is (nearly) unloaded, which the unloading rate flags; judge those samples by
-    `contact_lost` / `wheel_unloading_rate`, not by the ratio. Unpack as `qp, lost = ...`.
+    ratio = |Q| / max(P, min_load_N) elementwise (broadcast); contact_lost = P < min_load_N
+    (with the default floor, :func:`contact_lost`). Where contact_lost is True the ratio is
+    only a bounded placeholder (|Q|/min_load_N): Q/P is undefined there (the run's reported
+    peak is NaN, :func:`solver.simulate.compute_indices`); judge those samples by
+    `contact_lost`, not by the ratio. Unpack as `qp, lost = ...`.
     """
     Q = _finite_array("Q_N", Q_N)
     P = _finite_array("P_N", P_N)
@@ -208,7 +314,7 @@ def derailment_coefficient(Q_N, P_N, min_load_N: float = DEFAULT_MIN_LOAD_N) -> 
     return DerailmentCoefficient(_out(np.asarray(ratio, dtype=float)), _out(np.asarray(lost)))
 
 
-def peak_abs(x, axis: int = -1):
+def peak_abs(x, axis: int = -1) -> np.ndarray | np.generic:
     """max |x| along `axis` (x finite, non-empty along axis)."""
     a = _finite_array("x", x, min_ndim=1)
     try:

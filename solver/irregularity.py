@@ -19,6 +19,7 @@ Samples: eta(x) = sum_k sqrt(2 S(W_k) dW) cos(W_k x + phi_k), phi_k ~ U[0, 2 pi)
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
 import os
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import Union
 
 import numpy as np
+import scipy.fft as sfft
 from scipy import integrate
 
 from .atomic_io import atomic_write_text
@@ -116,29 +118,29 @@ class GermanSpectrum:
         w2 = w * w
         return self.Wc**2 / ((w2 + self.Wr**2) * (w2 + self.Wc**2))
 
-    def vertical(self, W):
+    def vertical(self, W) -> np.ndarray | np.generic:
         """S_v(W) = A_v Wc^2 / ((W^2+Wr^2)(W^2+Wc^2)), m^2/(rad/m)."""
         w = _as_frequency(W)
         return _out(self.A_v * self._base(w))
 
-    def alignment(self, W):
+    def alignment(self, W) -> np.ndarray | np.generic:
         """S_a(W) = A_a Wc^2 / ((W^2+Wr^2)(W^2+Wc^2)), m^2/(rad/m)."""
         w = _as_frequency(W)
         return _out(self.A_a * self._base(w))
 
-    def cross_level(self, W):
+    def cross_level(self, W) -> np.ndarray | np.generic:
         """Angle spectrum S_c(W) = (A_v/b^2) Wc^2 W^2 / ((W^2+Wr^2)(W^2+Wc^2)(W^2+Ws^2)), rad^2/(rad/m)."""
         w = _as_frequency(W)
         w2 = w * w
         return _out((self.A_v / self.b**2) * self._base(w) * w2 / (w2 + self.Ws**2))
 
-    def gauge(self, W):
+    def gauge(self, W) -> np.ndarray | np.generic:
         """S_g(W) = A_g Wc^2 W^2 / ((W^2+Wr^2)(W^2+Wc^2)(W^2+Ws^2)), m^2/(rad/m)."""
         w = _as_frequency(W)
         w2 = w * w
         return _out(self.A_g * self._base(w) * w2 / (w2 + self.Ws**2))
 
-    def psd(self, component: str, W):
+    def psd(self, component: str, W) -> np.ndarray | np.generic:
         """Dispatch to one of `vertical`, `cross_level`, `alignment`, `gauge`."""
         comp = _check_component(component)
         return getattr(self, comp)(W)
@@ -374,19 +376,22 @@ def _check_sample_args(length_m, dx_m, wavelength_min_m, wavelength_max_m, x0_m,
     return length, dx, lmin, lmax, x0
 
 
-def _rails(x: np.ndarray, eta: np.ndarray, spec: GermanSpectrum) -> IrregularityProfile:
+def _rails(x: np.ndarray, eta: np.ndarray, spec: GermanSpectrum,
+           checked: bool = False) -> IrregularityProfile:
     """Left/right rails from (vertical, cross-level, alignment, gauge):
-    z_L = z_v - b theta_c, z_R = z_v + b theta_c, y_L = y_a - g/2, y_R = y_a + g/2."""
+    z_L = z_v - b theta_c, z_R = z_v + b theta_c, y_L = y_a - g/2, y_R = y_a + g/2.
+    ``checked``: x is a new strictly increasing float array (a sample of checked arguments),
+    so a finite sample makes the profile from the new arrays without the constructor's copies
+    and checks (anything else goes through the constructor, which names what is wrong)."""
     z_v, theta_c, y_a, g = eta
     b = spec.b
-    return IrregularityProfile(
-        x_m=x,
-        left_vertical_m=z_v - b * theta_c,
-        right_vertical_m=z_v + b * theta_c,
-        left_lateral_m=y_a - 0.5 * g,
-        right_lateral_m=y_a + 0.5 * g,
-        b_m=b,
-    )
+    fields = dict(x_m=x, left_vertical_m=z_v - b * theta_c, right_vertical_m=z_v + b * theta_c,
+                  left_lateral_m=y_a - 0.5 * g, right_lateral_m=y_a + 0.5 * g)
+    if checked and all(np.isfinite(v).all() for v in fields.values()):
+        prof = object.__new__(IrregularityProfile)
+        prof.__dict__.update(fields, b_m=float(b))
+        return prof
+    return IrregularityProfile(**fields, b_m=b)
 
 
 def _terms(spec: GermanSpectrum, W: np.ndarray, dW: float, rng: np.random.Generator):
@@ -456,29 +461,59 @@ def sample_german_fft(
     every k with 2 pi/wavelength_max_m <= W_k <= 2 pi/wavelength_min_m and 0 < k < M/2, and
     M = next_fast_len(2 n_pts): the period M dx is at least twice the sample's length, as in
     :func:`sample_german`. Evaluated exactly as an inverse real FFT of length M (O(M log M)
-    instead of O(n_pts x n_terms): 0.8 ms against 36 ms for a 1.3 km line at 0.5 m). Phases
-    phi ~ U[0, 2 pi) from ``rng``, one (4, n_terms) draw (vertical, cross-level, alignment,
-    gauge). Not the same sample as :func:`sample_german` for the same generator.
+    instead of O(n_pts x n_terms): 0.5 ms against 36 ms for a 1.3 km line at 0.5 m; what
+    depends on the arguments alone, the band's bins, amplitudes and points, is computed once
+    per set of arguments and kept, the same numbers). Phases phi ~ U[0, 2 pi) from ``rng``,
+    one (4, n_terms) draw (vertical, cross-level, alignment, gauge). Not the same sample as
+    :func:`sample_german` for the same generator.
     """
-    import scipy.fft as sfft
-
     length, dx, lmin, lmax, x0 = _check_sample_args(length_m, dx_m, wavelength_min_m,
                                                     wavelength_max_m, x0_m, rng)
     spec = _resolve_spectrum(level_or_spectrum)
+    g = _fft_grid(length, dx, lmin, lmax, x0, spec)
+    # the draw of _terms (one (4, n_terms) array), then C_k = 0.5 M amp_k e^{i (phi_k + W_k x0)}
+    phases = rng.uniform(0.0, 2.0 * math.pi, size=(len(COMPONENTS), g.W.size))
+    C = np.zeros((len(COMPONENTS), g.M // 2 + 1), complex)
+    # irfft(C)[j] = (2/M) Re sum_k C_k e^{2 pi i k j / M} for 0 < k < M/2
+    C[:, g.k0:g.k1 + 1] = g.half_M_amp * np.exp(1j * (phases + g.W_x0))
+    eta = sfft.irfft(C, n=g.M, axis=1)[:, :g.n_pts]
+    return _rails(g.x.copy(), eta, spec, checked=g.x_increasing)
+
+
+@dataclass(frozen=True)
+class _FFTGrid:
+    """What :func:`sample_german_fft` computes from its arguments alone (read-only arrays):
+    points, FFT length, the band's bins k0..k1, W_k, 0.5 M sqrt(2 S(W_k) dW) per component
+    (:func:`_terms`' amplitudes times 0.5 M, as the sample multiplies them), W_k x0, the
+    points' x and whether they increase strictly (they may not for a huge x0 and a tiny dx)."""
+
+    n_pts: int
+    M: int
+    k0: int
+    k1: int
+    W: np.ndarray
+    half_M_amp: np.ndarray
+    W_x0: np.ndarray
+    x: np.ndarray
+    x_increasing: bool
+
+
+@functools.lru_cache(maxsize=64)
+def _fft_grid(length: float, dx: float, lmin: float, lmax: float, x0: float,
+              spec: GermanSpectrum) -> _FFTGrid:
     n_pts = int(math.floor(length / dx * (1.0 + 1e-12))) + 1
     M = sfft.next_fast_len(2 * n_pts, real=True)
     dW = 2.0 * math.pi / (M * dx)
     k0 = max(1, int(math.ceil((2.0 * math.pi / lmax) / dW - 1e-9)))
     k1 = min((M - 1) // 2, int(math.floor((2.0 * math.pi / lmin) / dW + 1e-9)))
-    k = np.arange(k0, k1 + 1)
-    W = k * dW
-    amp, phases = _terms(spec, W, dW, rng)
-    C = np.zeros((len(COMPONENTS), M // 2 + 1), complex)
-    # irfft(C)[j] = (2/M) Re sum_k C_k e^{2 pi i k j / M} for 0 < k < M/2
-    C[:, k] = 0.5 * M * amp * np.exp(1j * (phases + W * x0))
-    eta = sfft.irfft(C, n=M, axis=1)[:, :n_pts]
-    x = x0 + np.arange(n_pts, dtype=float) * dx
-    return _rails(x, eta, spec)
+    W = np.arange(k0, k1 + 1) * dW
+    amp = np.sqrt(2.0 * dW * np.vstack([spec.psd(c, W) for c in COMPONENTS]))
+    arrays = dict(W=W, half_M_amp=0.5 * M * amp, W_x0=W * x0,
+                  x=x0 + np.arange(n_pts, dtype=float) * dx)
+    for a in arrays.values():
+        a.setflags(write=False)
+    return _FFTGrid(n_pts=n_pts, M=M, k0=k0, k1=k1, x_increasing=bool(np.all(np.diff(arrays["x"]) > 0.0)),
+                    **arrays)
 
 
 def rms_german(

@@ -7,7 +7,9 @@ lateral and torsional track modes) and by the test-only kernels (tests/reference
     X_{n+1} = X_n + V_n dt + (1/2 + psi) A_n dt^2 - psi A_{n-1} dt^2
     V_{n+1} = V_n + (1 + phi) A_n dt - phi A_{n-1} dt
 
-Contact at each wheel (side s = -1 left, +1 right; contact point (0, s b, r0) of the wheelset):
+Contact at each wheel (side s = -1 left, +1 right; contact point (0, s b, r0) of the wheelset;
+kinematics and Hertz law from :mod:`solver.contact`, shared with the model and the fast
+evaluator):
 
 * normal: dz = z_w + s b phi_w - z_rail - eta_z, P = (dz/G)^(3/2) for dz > 0 else 0 (Hertz,
   loss of contact allowed);
@@ -39,12 +41,15 @@ Status codes: 0 ok, 1 non-finite or runaway state (divergence: |x| >= 10 m or ra
 from __future__ import annotations
 
 from collections import namedtuple
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from .config import jit
-from .vehicle import PITCH, ROLL, WS_ROLL, WS_SPIN, WS_Y, WS_YAW, WS_Z, Y, Z
+from .contact import add_wheel_forces, contact_slip, contact_y, contact_yaw, contact_z, hertz_load_jit, side_sign
+from .vehicle import PITCH, ROLL, Y, Z
+
+_T = TypeVar("_T")
 
 # indices into the contact parameter vector ``cpar``
 C_G, C_R0, C_B, C_LAMBDA, C_MU, C_F11, C_F22, C_F23, C_PREF, C_CLEAR, C_KFL, C_HRAIL = range(12)
@@ -132,7 +137,7 @@ FIELD_TYPES: dict[type, dict[str, Any]] = {
 IN_OUT = (KernelState, Recorder)
 
 
-def pack(cls: type, **values: Any):
+def pack(cls: type[_T], **values: Any) -> _T:
     """A ``cls`` group (one of FIELD_TYPES) from keyword values, each checked and converted:
     scalars to float/int/bool, arrays to C-contiguous arrays of the declared dtype and rank
     (copied if needed; for the in/out groups KernelState and Recorder an array that would need
@@ -166,7 +171,7 @@ def pack(cls: type, **values: Any):
 
 # --------------------------------------------------------------------------- building blocks
 @jit
-def zhai_step(x, v, a, a_prev, dt, psi, phi):
+def zhai_step(x, v, a, a_prev, dt, psi, phi) -> None:
     """One step of Zhai's method on flat arrays: x, v advanced in place from the accelerations
     a (of this step) and a_prev (of the previous one), then a_prev = a."""
     dt2 = dt * dt
@@ -177,7 +182,7 @@ def zhai_step(x, v, a, a_prev, dt, psi, phi):
 
 
 @jit
-def zhai_parameters(step):
+def zhai_parameters(step) -> tuple[float, float]:
     """(psi, phi) of step ``step``: 0, 0 on the first (a single-step start), 1/2, 1/2 after."""
     if step == 0:
         return 0.0, 0.0
@@ -185,7 +190,7 @@ def zhai_parameters(step):
 
 
 @jit
-def shapes_at(basis, length, n_harm, x, out):
+def shapes_at(basis, length, n_harm, x, out) -> None:
     """phi_a(x) for every mode by the recurrence cos((k+1)t) = cos kt cos t - sin kt sin t."""
     if basis == 0:
         t = 2.0 * np.pi * x / length
@@ -214,7 +219,7 @@ def shapes_at(basis, length, n_harm, x, out):
 
 
 @jit
-def interp_profile(arr, x0, dx, x):
+def interp_profile(arr, x0, dx, x) -> tuple[float, float]:
     """Linear interpolation of an evenly sampled profile and its slope; zero outside."""
     u = (x - x0) / dx
     i = int(np.floor(u))
@@ -226,7 +231,7 @@ def interp_profile(arr, x0, dx, x):
 
 
 @jit
-def csr_matvec(indptr, indices, data, x, out):
+def csr_matvec(indptr, indices, data, x, out) -> None:
     """out = A x for A in CSR form."""
     for i in range(indptr.shape[0] - 1):
         s = 0.0
@@ -237,7 +242,7 @@ def csr_matvec(indptr, indices, data, x, out):
 
 @jit
 def wheel_forces(z_rail, y_rail, eta_z, eta_y, deta_y, xv, vv, ws_dof, cpar,
-                 speed, lateral, P_out, Q_out, Fx_out):
+                 speed, lateral, P_out, Q_out, Fx_out) -> tuple[int, int]:
     """Contact forces at every wheel (see module docstring). Arrays (n_ws, 2), side 0 = left.
     Returns (wheels without contact, wheels with saturated creep)."""
     G = cpar[C_G]
@@ -250,30 +255,23 @@ def wheel_forces(z_rail, y_rail, eta_z, eta_y, deta_y, xv, vv, ws_dof, cpar,
     no_contact = 0
     saturated = 0
     for w in range(ws_dof.shape[0]):
-        iy = ws_dof[w, WS_Y]
-        iz = ws_dof[w, WS_Z]
-        iphi = ws_dof[w, WS_ROLL]
-        ipsi = ws_dof[w, WS_YAW]
-        ibeta = ws_dof[w, WS_SPIN]
         for side in range(2):
-            s = -1.0 if side == 0 else 1.0
-            dz = xv[iz] + s * b * xv[iphi] - z_rail[w, side] - eta_z[w, side]
-            if dz > 0.0:
-                P = (dz / G) ** 1.5
-            else:
-                P = 0.0
+            s = side_sign(side)
+            dz = contact_z(xv, ws_dof, w, s, b) - z_rail[w, side] - eta_z[w, side]
+            P = hertz_load_jit(dz, G)
+            if not dz > 0.0:
                 no_contact += 1
             P_out[w, side] = P
             if not lateral:
                 Q_out[w, side] = 0.0
                 Fx_out[w, side] = 0.0
                 continue
-            y_c = xv[iy] - r0 * xv[iphi]
-            vy_c = vv[iy] - r0 * vv[iphi]
+            y_c = contact_y(xv, ws_dof, w, r0)
+            vy_c = contact_y(vv, ws_dof, w, r0)
             y_rel = y_c - y_rail[w, side] - eta_y[w, side]
-            xi_x = -s * lam * y_rel / r0 + (r0 * vv[ibeta] - s * b * vv[ipsi]) / speed
-            xi_y = (vy_c - speed * deta_y[w, side]) / speed - xv[ipsi]
-            xi_sp = -vv[ipsi] / speed + s * lam / r0
+            xi_x = -s * lam * y_rel / r0 + contact_slip(vv, ws_dof, w, s, b, r0) / speed
+            xi_y = (vy_c - speed * deta_y[w, side]) / speed - contact_yaw(xv, ws_dof, w)
+            xi_sp = -contact_yaw(vv, ws_dof, w) / speed + s * lam / r0
             ratio = P / pref
             sc2 = ratio ** (2.0 / 3.0)
             fx = -cpar[C_F11] * sc2 * xi_x
@@ -303,7 +301,7 @@ def wheel_forces(z_rail, y_rail, eta_z, eta_y, deta_y, xv, vv, ws_dof, cpar,
 
 @jit
 def rail_under_wheels(t, x_front0, speed, ws_x, lateral, basis, length, n_harm, track_offset,
-                      hr, qz, qy, qt, phi, z_rail, y_rail):
+                      hr, qz, qy, qt, phi, z_rail, y_rail) -> None:
     """At time t (flexible track): shapes under every wheelset (phi (n_ws, n_m)) and the rail
     displacement under each wheel (z_rail, y_rail (n_ws, 2), side 0 left; lateral = rail +
     rail-head height hr x torsion, with ``lateral`` only)."""
@@ -334,7 +332,7 @@ def rail_under_wheels(t, x_front0, speed, ws_x, lateral, basis, length, n_harm, 
 
 @jit
 def excitation_under_wheels(t, x_front0, speed, ws_x, x0, dx, eta_zl, eta_zr, eta_yl, eta_yr,
-                            eta_z, eta_y, deta_y):
+                            eta_z, eta_y, deta_y) -> None:
     """At time t: excitation under each wheel and its lateral slope (eta_z, eta_y, deta_y
     (n_ws, 2), side 0 left) from the profiles sampled at x0 + dx i."""
     for w in range(ws_x.shape[0]):
@@ -352,7 +350,7 @@ def excitation_under_wheels(t, x_front0, speed, ws_x, x0, dx, eta_zl, eta_zr, et
 
 
 @jit
-def vehicle_accelerations(f_grav, minv, active, ws_dof, r0, b, P, Q, Fx, kx, cv, gen, av):
+def vehicle_accelerations(f_grav, minv, active, ws_dof, r0, b, P, Q, Fx, kx, cv, gen, av) -> None:
     """av = M^-1 (F_g - K x - C v + wheel forces) on the active DOFs, zero on the others;
     kx = K x, cv = C v; wheel forces P, Q, Fx (n_ws, 2) at the contact points (0, s b, r0) of
     each wheelset."""
@@ -361,21 +359,14 @@ def vehicle_accelerations(f_grav, minv, active, ws_dof, r0, b, P, Q, Fx, kx, cv,
         gen[i] = f_grav[i] - kx[i] - cv[i]
     for w in range(ws_dof.shape[0]):
         for side in range(2):
-            s = -1.0 if side == 0 else 1.0
-            q = Q[w, side]
-            p = P[w, side]
-            fx = Fx[w, side]
-            gen[ws_dof[w, WS_Y]] += q
-            gen[ws_dof[w, WS_Z]] -= p
-            gen[ws_dof[w, WS_ROLL]] += -r0 * q - s * b * p
-            gen[ws_dof[w, WS_YAW]] += -s * b * fx
-            gen[ws_dof[w, WS_SPIN]] += r0 * fx
+            add_wheel_forces(gen, ws_dof, w, side_sign(side), b, r0, P[w, side], Q[w, side],
+                             Fx[w, side])
     for i in range(n_v):
         av[i] = gen[i] * minv[i] if active[i] else 0.0
 
 
 @jit
-def modal_wheel_loads(length, phi, P, Q, fz, fy):
+def modal_wheel_loads(length, phi, P, Q, fz, fy) -> None:
     """Modal loads (2/L) sum_w F_w phi_a(x_w) of the wheel loads on the rails: vertical P
     (fz, downward) and lateral -Q (fy, the reaction of the wheel's lateral force); (n_m, 2)."""
     n_m = fz.shape[0]
@@ -399,7 +390,7 @@ def modal_wheel_loads(length, phi, P, Q, fz, fy):
 
 
 @jit
-def vertical_track_accelerations(kz, cz, mz_inv, dyn, fz, qz, vqz, aqz):
+def vertical_track_accelerations(kz, cz, mz_inv, dyn, fz, qz, vqz, aqz) -> None:
     """aqz of every dynamic layer (zero on the quasi-static ones), loads fz on layers 0, 1."""
     nz = kz.shape[1]
     for a in range(kz.shape[0]):
@@ -417,7 +408,7 @@ def vertical_track_accelerations(kz, cz, mz_inv, dyn, fz, qz, vqz, aqz):
 
 @jit
 def lateral_track_accelerations(ky, cy, my_inv, kt, ct, mt_inv, hr, fy, qy, vqy, qt, vqt,
-                                aqy, aqt):
+                                aqy, aqt) -> None:
     """Lateral bending (aqy) and torsion (aqt, the load fy acting hr above the shear centre)
     of each rail."""
     for a in range(ky.shape[0]):
@@ -427,7 +418,7 @@ def lateral_track_accelerations(ky, cy, my_inv, kt, ct, mt_inv, hr, fy, qy, vqy,
 
 
 @jit
-def quasi_static_layers(dyn, smap, qz, vqz):
+def quasi_static_layers(dyn, smap, qz, vqz) -> None:
     """q_S = smap q_D (and the same for the rates) on every quasi-static layer."""
     nz = qz.shape[1]
     for a in range(qz.shape[0]):
@@ -445,7 +436,7 @@ def quasi_static_layers(dyn, smap, qz, vqz):
 
 @jit
 def record_sample(i, t, x_front, body_start, d2, av, P, Q, eta_z, eta_y, z_rail, rec_t,
-                  rec_x, rec_body, rec_P, rec_Q, rec_eta, rec_zrail):
+                  rec_x, rec_body, rec_P, rec_Q, rec_eta, rec_zrail) -> None:
     """Row i of the outputs (the accelerations of this step belong to the state of this step)."""
     rec_t[i] = t
     rec_x[i] = x_front
@@ -469,7 +460,7 @@ def record_sample(i, t, x_front, body_start, d2, av, P, Q, eta_z, eta_y, z_rail,
 
 
 @jit
-def diverged(xv, vv, flexible, qz):
+def diverged(xv, vv, flexible, qz) -> bool:
     """Non-finite or runaway state: a vehicle DOF at |x| >= 10 m or rad or |v| >= 100 m/s or
     rad/s (far beyond any settlement the model takes, reached within steps by an unstable
     integration), or (flexible track) a left-rail mode at |q| >= 1 m."""
@@ -484,7 +475,7 @@ def diverged(xv, vv, flexible, qz):
 
 
 @jit
-def scratch_arrays(n_v, n_ws, n_m, nz):
+def scratch_arrays(n_v, n_ws, n_m, nz) -> tuple[np.ndarray, ...]:
     """Zeroed work arrays of one run: vehicle accelerations (this and the previous step), K x,
     C v, generalised forces (n_v,); vertical modal accelerations (n_m, nz, two); lateral and
     torsional ones (n_m, 2, two each); modal loads fz, fy (n_m, 2); shapes under the wheelsets
@@ -500,7 +491,7 @@ def scratch_arrays(n_v, n_ws, n_m, nz):
 
 # --------------------------------------------------------------------------- the kernel
 @jit
-def simulate_kernel(veh, cpar, trk, exc, run, st, rec):
+def simulate_kernel(veh, cpar, trk, exc, run, st, rec) -> tuple[int, int]:
     """Integrate the coupled system for ``run.n_steps`` steps; returns (status, steps_done).
 
     Groups: see :class:`VehicleArrays`, :class:`TrackArrays`, :class:`ExcitationArrays`,

@@ -14,13 +14,35 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from . import kernel as K
+from .contact import hertz_compression, hertz_load, hertz_stiffness, hertz_tangent_stiffness, vertical_contact_rows
 from .exceptions import StabilityLimitError
 from .params import ModelParams
-from .track import (BASIS_PERIODIC, ModalTrack, assemble_track, condensed_stiffness,
-                    default_harmonics, shape_functions, static_modal_deflection)
-from .vehicle import (BODY, BOGIE_1, BOGIE_2, DOF_PER_CAR, WS_SPIN, WS_Y, WS_YAW, Y, YAW,
-                      VehicleMatrices, assemble_vehicle)
-from . import kernel as K
+from .track import (
+    BASIS_PERIODIC,
+    ModalTrack,
+    assemble_track,
+    condensed_stiffness,
+    default_harmonics,
+    shape_functions,
+    static_modal_deflection,
+)
+from .vehicle import (
+    BODY,
+    BOGIE_1,
+    BOGIE_2,
+    DOF_PER_CAR,
+    VERTICAL_BODY_DOFS,
+    WS_ROLL,
+    WS_SPIN,
+    WS_Y,
+    WS_YAW,
+    WS_Z,
+    YAW,
+    VehicleMatrices,
+    Y,
+    assemble_vehicle,
+)
 
 #: omega_max * dt allowed for Zhai's method (spec section 6: 2 undamped, 1.81 at 5 % damping).
 OMEGA_DT_LIMIT = 1.8
@@ -139,29 +161,27 @@ def track_for(params: ModelParams, basis: int = BASIS_PERIODIC, length_m: float 
 
 
 def static_equilibrium(vm: VehicleMatrices, track: ModalTrack | None, cpar: np.ndarray,
-                       x_front_m: float, tol_N: float = 1e-6, max_iter: int = 50):
+                       x_front_m: float, tol_N: float = 1e-6, max_iter: int = 50
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Static state on a smooth track: vehicle displacements, wheel loads, track modal state.
 
     Vertical-plane DOFs only (lateral statics are trivially zero): solves
     K X = F_g - sum_i P_i T_i^T with P_i = ((T_i X - z_rail,i)/G)^(3/2) by Newton's method,
-    z_rail = track flexibility x P updated in an outer fixed-point loop.
+    z_rail = track flexibility x P updated in an outer fixed-point loop (T_i the contact rows
+    of :func:`solver.contact.vertical_contact_rows`, the Hertz law of :mod:`solver.contact`).
     """
     n = vm.n_dof
     G, b = cpar[K.C_G], cpar[K.C_B]
     n_ws = vm.wheelset_dof.shape[0]
     free = np.zeros(n, bool)
     for c in range(vm.n_cars):
-        o = 35 * c
-        for s in (o, o + 5, o + 10):
-            free[[s + 1, s + 2, s + 3]] = True
+        o = DOF_PER_CAR * c
+        for s in (o + BODY, o + BOGIE_1, o + BOGIE_2):
+            free[[s + d for d in VERTICAL_BODY_DOFS]] = True
     for w in range(n_ws):
-        free[vm.wheelset_dof[w, 1]] = free[vm.wheelset_dof[w, 2]] = True
+        free[vm.wheelset_dof[w, WS_Z]] = free[vm.wheelset_dof[w, WS_ROLL]] = True
     idx = np.flatnonzero(free)
-    T = np.zeros((2 * n_ws, n))
-    for w in range(n_ws):
-        for side, s in enumerate((-1.0, 1.0)):
-            T[2 * w + side, vm.wheelset_dof[w, 1]] = 1.0
-            T[2 * w + side, vm.wheelset_dof[w, 2]] = s * b
+    T = vertical_contact_rows(vm.wheelset_dof, n, b)
     Tf = T[:, idx]
     Kf = vm.stiffness[np.ix_(idx, idx)]
     Ff = vm.gravity_force[idx]
@@ -172,16 +192,16 @@ def static_equilibrium(vm: VehicleMatrices, track: ModalTrack | None, cpar: np.n
     z_rail = np.zeros(2 * n_ws)
     X = np.zeros(idx.size)
     # initial guess: linearised contact springs
-    kH = 1.5 * np.sqrt(G * P0 ** (2 / 3)) / G ** 1.5
-    X = np.linalg.solve(Kf + Tf.T @ (kH[:, None] * Tf),
-                        Ff + Tf.T @ (kH * G * P0 ** (2 / 3)))
+    dz0 = hertz_compression(P0, G)
+    kH = hertz_tangent_stiffness(dz0, G)
+    X = np.linalg.solve(Kf + Tf.T @ (kH[:, None] * Tf), Ff + Tf.T @ (kH * dz0))
     P = P0
     for _outer in range(max_iter):
         for _inner in range(max_iter):
             dz = Tf @ X - z_rail
             dzp = np.maximum(dz, 1e-12)
-            P = (dzp / G) ** 1.5
-            dP = 1.5 * np.sqrt(dzp) / G ** 1.5
+            P = hertz_load(dzp, G)
+            dP = hertz_tangent_stiffness(dzp, G)
             R = Kf @ X - Ff + Tf.T @ P
             J = Kf + Tf.T @ (dP[:, None] * Tf)
             step = np.linalg.solve(J, -R)
@@ -219,21 +239,22 @@ def build_model(params: ModelParams) -> CoupledModel:
 
 def max_frequency(model: CoupledModel, track: ModalTrack | None, lateral: bool) -> float:
     """Largest circular frequency (rad/s) of the linearised coupled system (Hertz linearised
-    at the static loads, k_H = 3/2 P0^(1/3) / G): dense eigenvalues of M^-1/2 K M^-1/2."""
+    at the static loads, k_H = 3/2 P0^(1/3) / G, :func:`solver.contact.hertz_stiffness`):
+    dense eigenvalues of M^-1/2 K M^-1/2."""
     vm = model.vehicle
     nv = vm.n_dof
     G = model.hertz_G
     b = model.cpar[K.C_B]
     n_ws = vm.wheelset_dof.shape[0]
+    T = vertical_contact_rows(vm.wheelset_dof, nv, b)
+    kh_all = hertz_stiffness(model.static_wheel_load_N, G)  # (n_ws, 2)
     if track is None:
         kk = vm.stiffness.copy()
         mm = vm.mass.copy()
         for w in range(n_ws):
-            for side, s in enumerate((-1.0, 1.0)):
-                kh = 1.5 * model.static_wheel_load_N[w, side] ** (1 / 3) / G
-                g = np.zeros(nv)
-                g[vm.wheelset_dof[w, 1]] = 1.0
-                g[vm.wheelset_dof[w, 2]] = s * b
+            for side in range(2):
+                kh = kh_all[w, side]
+                g = T[2 * w + side].copy()
                 kk += kh * np.outer(g, g)
     else:
         nm, nz = track.n_modes, track.nz
@@ -252,11 +273,10 @@ def max_frequency(model: CoupledModel, track: ModalTrack | None, lateral: bool) 
         phi = shape_functions(track.basis, track.length_m, track.n_harmonics,
                               np.mod(vm.wheelset_x_m, track.length_m))
         for w in range(n_ws):
-            for side, s in enumerate((-1.0, 1.0)):
-                kh = 1.5 * model.static_wheel_load_N[w, side] ** (1 / 3) / G
+            for side in range(2):
+                kh = kh_all[w, side]
                 g = np.zeros(n)
-                g[vm.wheelset_dof[w, 1]] = 1.0
-                g[vm.wheelset_dof[w, 2]] = s * b
+                g[:nv] = T[2 * w + side]
                 g[nv + side + nz * np.arange(nm)] = -phi[w]
                 kk += kh * np.outer(g, g)
     keep = mm > 0

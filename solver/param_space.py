@@ -20,6 +20,7 @@ from dataclasses import fields
 from typing import Iterable, Mapping
 
 from .params import ContactParams, ModelParams, TrackParams, VehicleParams
+from .tunnel import TunnelSection
 
 __all__ = ["SECTIONS", "parameter_names", "check_parameter_name", "get_value", "with_values",
            "parse_bound", "check_bounds", "default_bounds", "DEFAULT_BOUND_FACTOR", "unique"]
@@ -35,8 +36,6 @@ def _float_fields(cls: type) -> list[str]:
 
 
 def _section_fields() -> dict[str, list[str]]:
-    from .tunnel import TunnelSection
-
     return {"vehicle": _float_fields(VehicleParams), "contact": _float_fields(ContactParams),
             "track": _float_fields(TrackParams),
             "tunnel": _float_fields(TunnelSection) + ["box_width_m"]}

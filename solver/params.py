@@ -15,7 +15,8 @@ Every parameter is SI (the unit is in its name). Defaults and their sources:
   reasoning is stated where used.
 
 A parameter set loads from and saves to YAML (:func:`load_params`, :func:`save_params`); unknown
-keys are rejected by name. Wrong values raise ``ValueError`` naming the parameter, its value and
+keys are rejected by name. :func:`load_params` also takes the name of a shipped preset
+(:mod:`solver.presets`). Wrong values raise ``ValueError`` naming the parameter, its value and
 the allowed range.
 """
 
@@ -32,6 +33,7 @@ from typing import Any
 import yaml
 
 from .atomic_io import atomic_write_text
+from .presets import PRESETS, load_preset
 from .tunnel_params import TunnelParams
 from .validation import check_int_range, check_nonnegative, check_positive, check_range, coerce_field
 
@@ -390,11 +392,22 @@ def params_from_dict(data: dict[str, Any], source: str = "parameters") -> ModelP
     return ModelParams(**kwargs)
 
 
-def load_params(path: str | os.PathLike) -> ModelParams:
-    """Read a YAML parameter file (see :func:`save_params` for the layout)."""
-    p = Path(path)
+def load_params(source: str | os.PathLike, *, what: str = "params") -> ModelParams:
+    """Read a YAML parameter file (see :func:`save_params` for the layout), or a parameter preset
+    shipped with the package by name (:mod:`solver.presets`, e.g. ``"published_calibrated"``).
+
+    A file wins over a preset of the same name. ``what`` names the input in the error raised when
+    ``source`` is neither a file nor a preset (the CLI passes ``"--params"``); that error lists
+    the presets.
+    """
+    p = Path(source)
     if not p.is_file():
-        raise ValueError(f"params file {str(p)!r} does not exist")
+        if isinstance(source, str) and source in PRESETS:
+            return load_preset(source)
+        why = ("is a directory, not a parameter file" if p.is_dir() else
+               "does not exist: no such file")
+        raise ValueError(f"{what} {str(source)!r} {why}, and not a parameter preset; must be a "
+                         f"YAML parameter file or one of the presets: {', '.join(sorted(PRESETS))}")
     try:
         data = yaml.safe_load(p.read_text()) or {}
     except yaml.YAMLError as exc:

@@ -37,8 +37,8 @@ simply supported ends see a negligible (< 1e-4 relative) response.
 
 Numerics: R + n S + I/k_f has condition ~ (l_r/l_f)^4 (3e8 for a 225 m rail), harmless in double
 precision for sections up to a few km (200 m at 0.1 m: ~30 ms; 1 km: ~0.3 s). The model is linear:
-no fastener gap or tension limit. Checked against the independent FE model :mod:`solver.fe_beam`
-(6e-8 A at s = 10 m with h = l_f/4, converging as h^4).
+no fastener gap or tension limit. Checked against an independent FE model of the same stack
+(tests/reference/fe_beam.py: 6e-8 A at s = 10 m with h = l_f/4, converging as h^4).
 """
 
 from __future__ import annotations

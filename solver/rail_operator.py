@@ -160,7 +160,7 @@ class RailDeformationOperator:
     measured agreement: <= 6e-11 of max|z| in the interior of grids up to 100 m, <= 1.5e-10
     within L samples of the ends).
 
-    track: the stack exactly as :func:`solver.simulate.build_excitation` passes it
+    track: the stack exactly as :func:`solver.excitation.build_excitation` passes it
     (rail_EI_vertical_Nm2, fastener_kz_N_m, fastener_spacing_m, slab_EI_Nm2, layer_k_N_m2;
     two rails per slab, the solver's default margin); default ``TrackParams()``.
     dx_m: grid spacing (m), 0.01 to 5, commensurate with the fastener spacing (period

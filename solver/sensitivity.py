@@ -3,7 +3,7 @@
 :func:`run_sensitivity` samples the varied parameters uniformly within their ranges
 (Sobol': Saltelli's scheme through :func:`SALib.sample.sobol.sample`, ``N (D + 2)`` model runs
 without second-order indices; Morris: ``N`` trajectories of ``D + 1`` runs on a ``levels``
-grid), evaluates the model on every sample through a :func:`solver.parallel.make_executor`
+grid), evaluates the model on every sample through a :func:`solver.sweeps.parallel.make_executor`
 executor (local processes or Dask; the samples in chunks), and analyses each output with
 :func:`SALib.analyze.sobol.analyze` (first-order ``S1`` and total ``ST`` indices with their
 bootstrap 95 % confidence half-widths) or :func:`SALib.analyze.morris.analyze` (``mu*``, its
@@ -31,7 +31,21 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from . import param_space as ps
 from .params import ModelParams
+from .settlement import CosineTrough
+from .sweeps.driver import validate_common
+from .sweeps.parallel import blas_threads, chunk, default_workers, executor_kind, make_executor, run_tasks
+from .sweeps.thresholds import FAST_INDICES
+from .target_model import TargetModel
+from .targets import (
+    OBSERVABLE_INDICES,
+    Observation,
+    ObservationTarget,
+    ThresholdCell,
+    ThresholdTarget,
+    check_target_mode,
+)
 
 __all__ = ["Variable", "Ishigami", "ThresholdModel", "SensitivityResult", "run_sensitivity",
            "METHODS", "DEFAULT_SAMPLES", "parse_variables", "sample_count"]
@@ -53,8 +67,6 @@ class Variable:
 def parse_variables(specs: Sequence[str], params: ModelParams | None = None) -> list[Variable]:
     """``["vehicle.secondary_kz_N_m=2e5:6e5", ...]`` -> checked :class:`Variable` list (names
     exist, no duplicates, each end a valid value of its parameter)."""
-    from . import param_space as ps
-
     params = params if params is not None else ModelParams()
     if not specs:
         raise ValueError("--vary is missing: give at least one NAME=LO:HI")
@@ -116,13 +128,6 @@ class ThresholdModel:
                  depth_m: float | None = None, params: ModelParams | None = None,
                  mode: str = "fast", per_cell: bool = False,
                  comfort_index: str = "car_body_acc_front"):
-        from . import param_space as ps
-        from .settlement import CosineTrough
-        from .target_model import TargetModel
-        from .targets import (OBSERVABLE_INDICES, Observation, ObservationTarget, ThresholdCell,
-                              ThresholdTarget, check_target_mode)
-        from .thresholds import FAST_INDICES, validate_common
-
         speeds, waves = validate_common(speeds_kmh, wavelengths_m, "full")
         self.names = [ps.check_parameter_name(n, "--vary parameter") for n in names]
         self.base = params if params is not None else ModelParams()
@@ -198,8 +203,6 @@ class ThresholdModel:
         return out
 
     def evaluate(self, X: np.ndarray) -> np.ndarray:
-        from . import param_space as ps
-
         rows = []
         for x in np.atleast_2d(np.asarray(X, float)):
             p = ps.with_values(self.base, dict(zip(self.names, x)))
@@ -223,8 +226,6 @@ class _Chunk:
 
 
 def _evaluate_chunk(task: _Chunk) -> np.ndarray:
-    from .parallel import blas_threads
-
     with blas_threads(1):
         return task.model.evaluate(task.X)
 
@@ -305,8 +306,6 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
                     initializer: Any = None, initargs: tuple = (),
                     keep_samples: bool = False) -> SensitivityResult:
     """Sample, evaluate ``model`` on every sample through an executor, analyse (SALib)."""
-    from .parallel import default_workers, executor_kind, make_executor, run_tasks
-
     if method not in METHODS:
         raise ValueError(f"method={method!r} is out of range: must be one of {METHODS}")
     variables = list(variables)
@@ -336,8 +335,6 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
 
     def run(ex) -> np.ndarray:
         k = n_chunks or min(len(X), 32)
-        from .parallel import chunk
-
         parts = chunk(list(range(len(X))), k)
         tasks = [_Chunk(model, X[p[0]:p[-1] + 1]) for p in parts]
         out = run_tasks(_evaluate_chunk, tasks, ex, progress=progress, desc="sensitivity samples")

@@ -18,7 +18,6 @@ from typing import Iterable
 
 import numpy as np
 
-from .validation import check_finite as _finite
 from .validation import check_nonnegative as _non_negative
 from .validation import check_positive as _positive
 from .validation import check_range as _range
@@ -70,7 +69,7 @@ class SettlementProfile(ABC):
 
     def length_scale_m(self) -> float:
         """Shortest length over which the profile changes shape (m; inf if none): a
-        sampling grid must resolve it (see :func:`solver.simulate.simulate`)."""
+        sampling grid must resolve it (see :func:`solver.excitation.check_resolved`)."""
         return math.inf
 
     def is_zero(self) -> bool:

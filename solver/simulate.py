@@ -1,14 +1,14 @@
 """One call: a car at a speed over a settlement profile plus irregularity -> histories and indices.
 
-Pipeline (spec section 1): settlement Z(x) -> rail profile by the rail-on-fasteners model
-(:mod:`solver.rail_deformation`) -> + random or measured irregularity, left and right rail ->
-time-domain simulation on the cyclic ring (:mod:`solver.kernel`) -> indices
-(:mod:`solver.indices`).
+Pipeline (spec section 1): the run's excitation (:mod:`solver.excitation`: settlement Z(x) ->
+rail profile by the rail-on-fasteners model -> + random or measured irregularity, left and
+right rail, tapered in) -> time-domain simulation on the cyclic ring (:mod:`solver.kernel`;
+:func:`prepare_run`, :func:`run`) -> indices (:mod:`solver.indices`; :func:`compute_indices`).
 
-Run geometry: the front wheelset starts ``lead_in_m`` before the settled region and the run
-ends when the rear wheelset is ``lead_out_m`` past it. Irregularity starts under the front
-wheelset and is tapered in (raised cosine over ``taper_m``), so the run starts from the exact
-static equilibrium on a smooth track.
+Run geometry (:func:`solver.excitation.run_geometry`): the front wheelset starts
+``lead_in_m`` before the settled region and the run ends when the rear wheelset is
+``lead_out_m`` past it. Irregularity starts under the front wheelset and is tapered in (raised
+cosine over ``taper_m``), so the run starts from the exact static equilibrium on a smooth track.
 
 :func:`simulate_arrays` runs the same solver on rail profiles given as arrays (the input of
 the environments and of :class:`solver.full_evaluator.FullEvaluator`): no settlement model, the
@@ -19,6 +19,7 @@ once, :func:`compute_range_indices`).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -28,11 +29,20 @@ import numpy as np
 from . import indices as ix
 from . import kernel as K
 from .exceptions import SolverDivergenceError
-from .irregularity import IrregularityProfile, sample_german
-from .model import (DEFAULT_DT_S, MODES, CoupledModel, build_model, resolve_dt, static_equilibrium,
-                    track_arrays, vehicle_arrays)
+from .excitation import Excitation, build_excitation, checked_profiles, profile_excitation, run_geometry
+from .fast import judged_range
+from .irregularity import IrregularityProfile
+from .model import (
+    DEFAULT_DT_S,
+    MODES,
+    CoupledModel,
+    build_model,
+    resolve_dt,
+    static_equilibrium,
+    track_arrays,
+    vehicle_arrays,
+)
 from .params import ModelParams
-from .rail_deformation import rail_profile_from_settlement
 from .settlement import CosineTrough, NoSettlement, SettlementProfile
 from .track import ModalTrack, static_modal_deflection, static_modal_velocity
 from .validation import check_range
@@ -40,22 +50,25 @@ from .validation import check_range
 SPEED_RANGE_KMH = (5.0, 400.0)
 
 
-@dataclass
-class Excitation:
-    """Vertical (rail profile incl. settlement-induced deformation) and lateral input per rail."""
+@dataclass(frozen=True)
+class ContactLossEvent:
+    """Where and when contact was first lost in a run's judged samples: the first recorded
+    sample at which a wheel's low-passed load is below
+    :data:`solver.indices.CONTACT_LOSS_LOAD_N` (:func:`solver.indices.contact_lost`).
 
-    x0_m: float
-    dx_m: float
-    vertical_left_m: np.ndarray
-    vertical_right_m: np.ndarray
-    lateral_left_m: np.ndarray
-    lateral_right_m: np.ndarray
-    settlement_m: np.ndarray
-    rail_settlement_m: np.ndarray
+    ``time_s``: time of that sample (s); ``position_m``: the position of that wheel along the
+    line (m, the coordinate of ``SimulationResult.position_m``: front-wheelset position plus
+    the wheelset's offset ``wheelset_x_m``); ``front_position_m``: the front wheelset's
+    position then (m); ``wheelset``: index of the wheelset (0 = the front one of car 0) and
+    ``side``: ``"left"`` or ``"right"`` (the first such wheel if several lose contact at that
+    sample).
+    """
 
-    @property
-    def x_m(self) -> np.ndarray:
-        return self.x0_m + self.dx_m * np.arange(self.vertical_left_m.size)
+    time_s: float
+    position_m: float
+    front_position_m: float
+    wheelset: int
+    side: str
 
 
 @dataclass
@@ -66,7 +79,18 @@ class SimulationResult:
     ``car_body_acc_centre``, ``car_body_acc_rear``, ``car_body_roll_acc`` (rad/s^2),
     ``car_body_lateral_acc`` (m/s^2); ``wheel_load_N`` and ``lateral_force_N`` of every wheel,
     shape (n, n_wheelsets, 2), side 0 = left. ``indices``: peaks after the 20 Hz low-pass
-    (spec section 7) plus Sperling; ``raw_indices``: the same without filtering.
+    (spec section 7) plus Sperling, keyed by :data:`solver.indices.INDEX_NAMES` in that
+    order; ``raw_indices``: the same peaks without filtering
+    (:data:`solver.indices.PEAK_INDEX_NAMES`).
+
+    Contact loss (:func:`solver.indices.contact_lost`: a low-passed wheel load below
+    :data:`solver.indices.CONTACT_LOSS_LOAD_N` in the judged samples): ``contact_lost`` is
+    True, ``first_contact_loss`` says when and where (:class:`ContactLossEvent`), and in both
+    ``indices`` and ``raw_indices`` the wheel unloading is 1 (the wheel carries nothing; by
+    definition never more), the smallest wheel load 0 and the derailment coefficient Q/P
+    NaN: undefined (:data:`solver.indices.UNDEFINED_WHEN_CONTACT_LOST`; ``None`` in
+    :meth:`summary`), not a number to compare with its limit. A lost contact is a
+    running-safety exceedance.
     """
 
     speed_kmh: float
@@ -89,8 +113,14 @@ class SimulationResult:
     judged_mask: np.ndarray | None = None
     #: wheel-steps of the integration (every wheel at every time step, not only the recorded
     #: ones): ``wheel_steps`` in all, ``no_contact`` with P = 0, ``creep_saturated`` with the
-    #: creep force at the friction limit (Shen–Hedrick–Elkins eps >= 3)
+    #: creep force at the friction limit (Shen–Hedrick–Elkins eps >= 3). ``no_contact``
+    #: counts the raw Hertz loads that are exactly zero; it may be > 0 for a loss too brief
+    #: to take the low-passed load below the contact-loss load (``contact_lost`` False)
     contact_counts: dict[str, int] = field(default_factory=dict)
+    #: the first loss of contact in the judged samples (None: contact kept throughout)
+    first_contact_loss: ContactLossEvent | None = None
+    #: wheelset positions relative to the front wheelset (m, <= 0), index w = wheelset w
+    wheelset_x_m: np.ndarray | None = None
 
     @property
     def car_body_acc_front(self) -> np.ndarray:
@@ -117,104 +147,30 @@ class SimulationResult:
         return 1.0 / float(self.time_s[1] - self.time_s[0])
 
     def summary(self) -> dict[str, Any]:
-        """Indices plus run facts, JSON-serialisable (SI units)."""
-        out: dict[str, Any] = {k: float(v) for k, v in self.indices.items()}
-        out["raw"] = {k: float(v) for k, v in self.raw_indices.items()}
-        out.update(speed_kmh=self.speed_kmh, mode=self.mode, contact_lost=self.contact_lost,
+        """Indices plus run facts, JSON-serialisable (SI units): the indices by name
+        (:data:`solver.indices.INDEX_NAMES`; an undefined one, e.g. Q/P where contact is
+        lost, is None), ``raw`` the unfiltered peaks, then ``speed_kmh``, ``mode``,
+        ``contact_lost`` (bool) with ``contact_lost_time_s``, ``contact_lost_position_m``,
+        ``contact_lost_wheelset`` and ``contact_lost_side`` of the first loss
+        (:class:`ContactLossEvent`; all None when contact is kept), ``simulated_time_s``,
+        ``wall_time_s``."""
+        out: dict[str, Any] = {k: _defined(v) for k, v in self.indices.items()}
+        out["raw"] = {k: _defined(v) for k, v in self.raw_indices.items()}
+        ev = self.first_contact_loss
+        out.update(speed_kmh=self.speed_kmh, mode=self.mode,
+                   contact_lost=bool(self.contact_lost),
+                   contact_lost_time_s=None if ev is None else ev.time_s,
+                   contact_lost_position_m=None if ev is None else ev.position_m,
+                   contact_lost_wheelset=None if ev is None else ev.wheelset,
+                   contact_lost_side=None if ev is None else ev.side,
                    simulated_time_s=self.simulated_time_s, wall_time_s=self.wall_time_s)
         return out
 
 
-def _taper(x: np.ndarray, x0: float, length: float) -> np.ndarray:
-    """Raised-cosine ramp from 0 at x0 to 1 at x0 + length."""
-    if length <= 0:
-        return (x >= x0).astype(float)
-    u = np.clip((x - x0) / length, 0.0, 1.0)
-    return 0.5 * (1 - np.cos(np.pi * u))
-
-
-def run_geometry(model: CoupledModel, settlement: SettlementProfile,
-                 irregularity: IrregularityProfile | None, distance_m: float | None,
-                 x_start_m: float | None) -> tuple[float, float]:
-    """(x of the front wheelset at t = 0, distance it travels) for a run over ``settlement``."""
-    sim = model.params.simulation
-    span = float(-model.wheelset_x_m.min())
-    if settlement.is_zero():
-        lo, hi = 0.0, 0.0
-    else:
-        lo, hi = settlement.extent()
-    if x_start_m is None:
-        if irregularity is not None and settlement.is_zero():
-            x_start_m = float(irregularity.x_m[0])
-        else:
-            x_start_m = lo - sim.lead_in_m
-    if distance_m is None:
-        if irregularity is not None and settlement.is_zero():
-            distance_m = float(irregularity.x_m[-1]) - x_start_m
-        else:
-            distance_m = (hi + sim.lead_out_m + span) - x_start_m
-    check_range("distance_m", distance_m, 1.0, 1e5)
-    return float(x_start_m), float(distance_m)
-
-
-def build_excitation(model: CoupledModel, settlement: SettlementProfile, irregularity: Any,
-                     seed: int | None, x_start_m: float, distance_m: float,
-                     rail_deformation: bool = True) -> Excitation:
-    """Sample settlement-induced rail profile + irregularity on the run's grid."""
-    sim, tp = model.params.simulation, model.params.track
-    dx = sim.profile_dx_m
-    check_resolved(settlement, dx)
-    n = int(np.ceil(distance_m / dx)) + 2
-    x = x_start_m + dx * np.arange(n)
-    z_settle = settlement(x)
-    if rail_deformation and not settlement.is_zero():
-        rd = rail_profile_from_settlement(
-            x, z_settle, rail_EI_Nm2=tp.rail_EI_vertical_Nm2,
-            fastener_stiffness_N_m=tp.fastener_kz_N_m, fastener_spacing_m=tp.fastener_spacing_m,
-            slab_EI_Nm2=tp.slab_EI_Nm2, mortar_modulus_N_m2=tp.layer_k_N_m2)
-        z_rail = np.asarray(rd.rail_z_m, float)
-    else:
-        z_rail = z_settle.copy()
-    zeros = np.zeros(n)
-    vl, vr, ll, lr = zeros, zeros, zeros, zeros
-    if isinstance(irregularity, IrregularityProfile):
-        # measured: zero outside the recorded range, tapered in from the run's start
-        inside = (x >= irregularity.x_m[0]) & (x <= irregularity.x_m[-1])
-        vl, vr, ll, lr = (np.zeros(n) for _ in range(4))
-        a, b, c, d = irregularity.interpolate(x[inside])
-        vl[inside], vr[inside], ll[inside], lr[inside] = a, b, c, d
-        ramp = _taper(x, max(x_start_m, float(irregularity.x_m[0])), sim.taper_m)
-        vl, vr, ll, lr = vl * ramp, vr * ramp, ll * ramp, lr * ramp
-    elif irregularity not in (None, "none"):
-        rng = np.random.default_rng(seed)
-        prof = sample_german(float(x[-1] - x[0]), dx, irregularity, rng, x0_m=float(x[0]))
-        vl, vr, ll, lr = (np.interp(x, prof.x_m, arr) for arr in
-                          (prof.left_vertical_m, prof.right_vertical_m,
-                           prof.left_lateral_m, prof.right_lateral_m))
-        ramp = _taper(x, x_start_m, sim.taper_m)
-        vl, vr, ll, lr = vl * ramp, vr * ramp, ll * ramp, lr * ramp
-    return Excitation(x0_m=float(x[0]), dx_m=dx, vertical_left_m=z_rail + vl,
-                      vertical_right_m=z_rail + vr, lateral_left_m=np.asarray(ll, float),
-                      lateral_right_m=np.asarray(lr, float), settlement_m=z_settle,
-                      rail_settlement_m=z_rail)
-
-
-#: the profile grid must put at least this many steps on a settlement's shortest length scale
-MIN_STEPS_PER_LENGTH_SCALE = 4
-
-
-def check_resolved(settlement: SettlementProfile, profile_dx_m: float) -> None:
-    """Raise unless the profile grid resolves the settlement: its shortest length scale (a
-    cosine trough's wavelength, a Gaussian's 4 i) >= MIN_STEPS_PER_LENGTH_SCALE grid steps."""
-    if settlement.is_zero():
-        return
-    scale = settlement.length_scale_m()
-    need = MIN_STEPS_PER_LENGTH_SCALE * profile_dx_m
-    if scale < need:
-        raise ValueError(
-            f"the settlement's shortest length scale ({scale:g} m, a cosine trough's wavelength_m or "
-            f"4 x a Gaussian's inflection_m) is out of range: must be >= {MIN_STEPS_PER_LENGTH_SCALE} "
-            f"profile grid steps = {need:g} m (SimulationParams.profile_dx_m = {profile_dx_m:g} m)")
+def _defined(v: float) -> float | None:
+    """v as a float, None where it is undefined (NaN) or infinite (strict JSON)."""
+    f = float(v)
+    return f if math.isfinite(f) else None
 
 
 def simulate(
@@ -264,32 +220,6 @@ def simulate(
     return run(model, exc, v, x0, dist, mode, dt_s=dt)
 
 
-def chord_referenced(profile_m: np.ndarray) -> np.ndarray:
-    """Profile relative to the chord between its end values (last axis):
-    u_j - u_0 - (u_{n-1} - u_0) j/(n - 1), as :class:`solver.fast.FastEvaluator` refers it
-    (a uniform settlement or a constant grade excites nothing)."""
-    u = np.asarray(profile_m, float)
-    a = u[..., :1]
-    b = u[..., -1:]
-    return u - a - (b - a) * np.linspace(0.0, 1.0, u.shape[-1])
-
-
-def _profile_array(name: str, value: Any, n: int | None) -> np.ndarray:
-    """``value`` as a finite 1-D float array (of length ``n`` when given)."""
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} could not be converted to a float array") from None
-    if a.ndim != 1:
-        raise ValueError(f"{name} has shape {a.shape}: must be 1-D (n_x,)")
-    if n is not None and a.size != n:
-        raise ValueError(f"profile shapes differ: {name} has shape {a.shape}, "
-                         f"vertical_left_m has ({n},)")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains non-finite values: must be finite")
-    return a
-
-
 def check_profile_length(model: CoupledModel, n_x: int, dx_m: float) -> float:
     """Profile length L = (n_x - 1) dx_m (m); raise unless L >= the car's wheel span."""
     span = float(-model.wheelset_x_m.min())
@@ -317,18 +247,17 @@ def simulate_arrays(
 
     Profiles: 1-D, n_x samples every ``dx_m`` (m; vertical positive downward, lateral
     positive to the right), already the rail profile the wheels meet (no rail-deformation map
-    applied), each referred to the chord between its end values (:func:`chord_referenced`,
-    exactly as the fast evaluator does). The front wheelset starts at the first sample
-    (X = 0) in static equilibrium and runs to the last, X = L = (n_x - 1) dx_m (wheels behind
-    it meet a zero profile until they reach X = 0); L must be >= the car's wheel span.
+    applied), each referred to the chord between its end values
+    (:func:`solver.excitation.chord_referenced`, exactly as the fast evaluator does). The front
+    wheelset starts at the first sample (X = 0) in static equilibrium and runs to the last,
+    X = L = (n_x - 1) dx_m (wheels behind it meet a zero profile until they reach X = 0); L
+    must be >= the car's wheel span.
 
     Indices (filtered and raw) and ``contact_lost`` are taken over the recorded samples with
     the front wheelset at judge_from_m <= X <= judge_to_m (0 <= from < to <= L; None = 0 and
     L), after filtering the whole history (:func:`compute_indices`). ``position_m`` of the
     result is X; ``excitation`` holds the chord-referred profiles.
     """
-    from .fast import judged_range
-
     model, exc, v, length, dt, (lo, hi) = _arrays_setup(
         speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m, lateral_right_m,
         params, mode, lambda length: judged_range(judge_from_m, judge_to_m, length))
@@ -348,6 +277,7 @@ class JudgedIndices:
     raw_indices: dict[str, float]
     contact_lost: bool
     mask: np.ndarray
+    first_contact_loss: ContactLossEvent | None = None
 
 
 def checked_judge_ranges(judge_ranges_m: Any, length_m: float,
@@ -355,8 +285,6 @@ def checked_judge_ranges(judge_ranges_m: Any, length_m: float,
     """``judge_ranges_m`` as a (k, 2) float array of rows [from, to], k >= 1, each a judged
     range of :func:`solver.fast.judged_range` on a profile of length ``length_m`` (0 <= from
     < to <= length_m); ValueError naming ``name`` (and the row) otherwise."""
-    from .fast import judged_range
-
     try:
         jr = np.asarray(judge_ranges_m, dtype=float)
     except (TypeError, ValueError):
@@ -407,6 +335,7 @@ def simulate_arrays_ranges(
     res.indices.update(whole.indices)
     res.raw_indices.update(whole.raw_indices)
     res.contact_lost = whole.contact_lost
+    res.first_contact_loss = whole.first_contact_loss
     res.judged_mask = whole.mask
     return res, judged[1:]
 
@@ -419,20 +348,13 @@ def _arrays_setup(speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_le
     dx_m = check_range("dx_m", dx_m, 1e-3, 2.0)
     if mode not in MODES:
         raise ValueError(f"mode={mode!r} is out of range: must be one of {MODES}")
-    zl = _profile_array("vertical_left_m", vertical_left_m, None)
-    n_x = zl.size
-    zr = _profile_array("vertical_right_m", vertical_right_m, n_x)
-    yl = np.zeros(n_x) if lateral_left_m is None else _profile_array("lateral_left_m", lateral_left_m, n_x)
-    yr = np.zeros(n_x) if lateral_right_m is None else _profile_array("lateral_right_m", lateral_right_m, n_x)
+    zl, zr, yl, yr = checked_profiles(vertical_left_m, vertical_right_m, lateral_left_m,
+                                      lateral_right_m)
     params = params or ModelParams()
     model = build_model(params)
-    length = check_profile_length(model, n_x, dx_m)
+    length = check_profile_length(model, zl.size, dx_m)
     judged = check_judged(length)
-    u = chord_referenced(np.stack([zl, zr, yl, yr]))
-    zeros = np.zeros(n_x)
-    exc = Excitation(x0_m=0.0, dx_m=dx_m, vertical_left_m=u[0], vertical_right_m=u[1],
-                     lateral_left_m=u[2], lateral_right_m=u[3], settlement_m=zeros,
-                     rail_settlement_m=zeros)
+    exc = profile_excitation(dx_m, zl, zr, yl, yr)
     v = speed_kmh / 3.6
     dt = resolve_dt(model, mode, v)
     return model, exc, v, length, dt, judged
@@ -566,6 +488,7 @@ def _integrate(model: CoupledModel, exc: Excitation, speed_m_s: float, x_start_m
         excitation_under_front_m=rec.eta[:n_ok], rail_deflection_front_m=rec.zrail[:n_ok],
         static_wheel_load_N=kr.static_wheel_load_N, excitation=exc,
         simulated_time_s=n_steps * dt, wall_time_s=wall,
+        wheelset_x_m=np.array(model.vehicle.wheelset_x_m, dtype=float),
         contact_counts={"wheel_steps": int(n_steps * 2 * model.vehicle.wheelset_dof.shape[0]),
                         "no_contact": int(counts[K.COUNT_NO_CONTACT]),
                         "creep_saturated": int(counts[K.COUNT_CREEP_SATURATED])})
@@ -594,10 +517,11 @@ def compute_indices(res: SimulationResult, mask: np.ndarray | None = None) -> No
     sel = slice(None) if mask is None else _checked_mask(mask, n)
     res.judged_mask = None if mask is None else sel
     hist = _index_histories(res)
-    indices, raw, lost = _indices_over(res, hist, sel, mask is None)
+    indices, raw, lost, first = _indices_over(res, hist, sel, mask is None)
     res.indices.update(indices)
     res.raw_indices.update(raw)
     res.contact_lost = lost
+    res.first_contact_loss = first
 
 
 def compute_range_indices(res: SimulationResult,
@@ -611,8 +535,8 @@ def compute_range_indices(res: SimulationResult,
     out = []
     for x_from, x_to in ranges_m:
         sel = judged_sample_mask(res.position_m, x_from, x_to)
-        indices, raw, lost = _indices_over(res, hist, sel, False)
-        out.append(JudgedIndices(float(x_from), float(x_to), indices, raw, lost, sel))
+        indices, raw, lost, first = _indices_over(res, hist, sel, False)
+        out.append(JudgedIndices(float(x_from), float(x_to), indices, raw, lost, sel, first))
     return out
 
 
@@ -625,13 +549,14 @@ def _checked_mask(mask: np.ndarray, n: int) -> np.ndarray:
     return sel
 
 
-def _index_histories(res: SimulationResult) -> dict[bool, tuple[np.ndarray, ...]]:
+def _index_histories(res: SimulationResult, raw: bool = True) -> dict[bool, tuple[np.ndarray, ...]]:
     """{filtered: (body (cars, 5, n), P (n, n_ws, 2), Q (n, n_ws, 2))}: the whole histories
-    the indices are taken from, 20 Hz low-passed (True) and raw (False)."""
+    the indices are taken from, 20 Hz low-passed (True) and raw (False; left out when
+    ``raw`` is False)."""
     fs = res.sample_rate_hz
     out = {}
-    for filtered in (True, False):
-        def f(sig, cutoff):
+    for filtered in ((True, False) if raw else (True,)):
+        def f(sig, cutoff, filtered=filtered):
             return ix.lowpass(sig, fs, cutoff) if filtered else sig
         body = np.moveaxis(res.body, 0, -1)  # (cars, 5, n)
         body = f(body, ix.CAR_BODY_FILTER_HZ)
@@ -642,39 +567,78 @@ def _index_histories(res: SimulationResult) -> dict[bool, tuple[np.ndarray, ...]
 
 
 def _indices_over(res: SimulationResult, hist, sel, whole: bool
-                  ) -> tuple[dict[str, float], dict[str, float], bool]:
-    """(indices, raw_indices, contact_lost) over the samples ``sel`` of the histories
-    ``hist`` (:func:`_index_histories`); ``whole``: sel selects everything (no mask)."""
+                  ) -> tuple[dict[str, float], dict[str, float], bool, ContactLossEvent | None]:
+    """(indices, raw_indices, contact_lost, first contact loss) over the samples ``sel`` of
+    the histories ``hist`` (:func:`_index_histories`); ``whole``: sel selects everything (no
+    mask).
+
+    Contact is lost where a low-passed wheel load is below the contact-loss load
+    (:func:`solver.indices.contact_lost`); then, in both the filtered and the raw peaks, the
+    unloading rate is 1 and the smallest wheel load 0 (the wheel carries nothing: the
+    low-passed load may undershoot zero, which is no load the wheel ever had) and Q/P is NaN
+    (undefined). Otherwise the unloading peak is max (P0 - P)/P0 (never above 1)."""
     fs = res.sample_rate_hz
     P0 = res.static_wheel_load_N[None, :, :]
     indices: dict[str, float] = {}
     raw: dict[str, float] = {}
     lost = False
+    first = None
     for filtered, target in ((True, indices), (False, raw)):
         body, P, Q = hist[filtered]
         body = body[..., sel]
         P = P[sel]
         Q = Q[sel]
+        if filtered:
+            lost_at = np.asarray(ix.contact_lost(P))            # (n_sel, n_ws, 2)
+            lost = bool(lost_at.any())
+            if lost:
+                first = _first_contact_loss(res, sel, lost_at)
         target["car_body_acc_front"] = float(np.max(np.abs(body[:, K.REC_ACC_FRONT])))
         target["car_body_acc_centre"] = float(np.max(np.abs(body[:, K.REC_ACC_CENTRE])))
         target["car_body_acc_rear"] = float(np.max(np.abs(body[:, K.REC_ACC_REAR])))
         target["car_body_roll_acc"] = float(np.max(np.abs(body[:, K.REC_ROLL_ACC])))
         target["car_body_lateral_acc"] = float(np.max(np.abs(body[:, K.REC_LAT_ACC])))
-        target["wheel_unloading"] = float(np.max(ix.wheel_unloading_rate(P, P0)))
-        qp = ix.derailment_coefficient(Q, P)
-        target["derailment_coefficient"] = float(np.max(qp.ratio))
+        if lost:
+            target["wheel_unloading"] = 1.0
+            target["derailment_coefficient"] = math.nan
+        else:
+            target["wheel_unloading"] = min(float(np.max(ix.wheel_unloading_rate(P, P0))), 1.0)
+            target["derailment_coefficient"] = float(np.max(ix.derailment_coefficient(Q, P).ratio))
         target["wheelset_lateral_force"] = float(np.max(np.abs(Q.sum(axis=2))))
         target["wheel_load_max"] = float(np.max(P))
-        target["wheel_load_min"] = float(np.min(P))
-        if filtered:
-            lost = bool(np.any(qp.contact_lost))
+        target["wheel_load_min"] = 0.0 if lost else float(np.min(P))
     centre, lateral = res.car_body_acc_centre[sel], res.car_body_lateral_acc[sel]
     if whole or centre.size >= 2:
         indices["sperling_vertical"] = float(ix.sperling_index(centre, fs, "vertical"))
         indices["sperling_lateral"] = float(ix.sperling_index(lateral, fs, "lateral"))
     else:  # a single judged sample has no spectrum
         indices["sperling_vertical"] = indices["sperling_lateral"] = float("nan")
-    return indices, raw, lost
+    return ({k: indices[k] for k in ix.INDEX_NAMES}, {k: raw[k] for k in ix.PEAK_INDEX_NAMES},
+            lost, first)
+
+
+def bounded_derailment_coefficient(res: SimulationResult, mask: np.ndarray | None = None) -> float:
+    """Peak of |Q| / max(P, CONTACT_LOSS_LOAD_N) of the low-passed wheel forces over the
+    recorded samples ``mask`` (None = all): the bounded ratio the fast evaluator reports as
+    its Q/P array where contact is lost (:class:`solver.fast.FastResult`). Where contact is
+    lost it is no derailment coefficient (``res.indices`` holds NaN there); equal to
+    ``res.indices["derailment_coefficient"]`` where contact is kept."""
+    _body, P, Q = _index_histories(res, raw=False)[True]
+    sel = slice(None) if mask is None else _checked_mask(mask, res.time_s.size)
+    return float(np.max(ix.derailment_coefficient(Q[sel], P[sel]).ratio))
+
+
+def _first_contact_loss(res: SimulationResult, sel, lost_at: np.ndarray) -> ContactLossEvent:
+    """The :class:`ContactLossEvent` of the first judged sample with a lost wheel
+    (``lost_at`` (n_sel, n_ws, 2): the judged samples' contact-loss mask)."""
+    flat = lost_at.reshape(lost_at.shape[0], -1)
+    i = int(np.argmax(flat.any(axis=1)))
+    w, side = divmod(int(np.argmax(flat[i])), 2)
+    t = res.time_s[sel][i]
+    x = float(res.position_m[sel][i])
+    offset = 0.0 if res.wheelset_x_m is None else float(res.wheelset_x_m[w])
+    return ContactLossEvent(time_s=float(t), position_m=x + offset, front_position_m=x,
+                            wheelset=w, side=("left", "right")[side])
 
 
 def cosine_trough(wavelength_m: float, depth_m: float, centre_m: float = 0.0) -> CosineTrough:

@@ -18,7 +18,7 @@
   response per speed and parameter set);
 * threshold cells with irregularity: per seed, the excitation of
   :func:`solver.fast.fast_indices` split into ``depth x unit profile + irregularity``, the
-  threshold found as in :func:`solver.thresholds.find_threshold` (scan, then Brent, ``xtol``
+  threshold found as in :func:`solver.sweeps.thresholds.find_threshold` (scan, then Brent, ``xtol``
   1e-6 m) on :meth:`~solver.fast.FastEvaluator.evaluate`; mean over the seeds reaching it;
 * observations: the excitation :func:`solver.simulate.simulate` builds for that run (same run
   geometry, rail deformation, irregularity sample; a cosine trough as depth x the unit
@@ -28,14 +28,14 @@
 
 * observations: one simulation per observation and seed;
 * threshold cells without irregularity: a secant iteration on ``index(A)/limit - 1``
-  (:class:`solver.thresholds.DepthEvaluator`), started at the fast model's threshold for the
+  (:class:`solver.sweeps.thresholds.DepthEvaluator`), started at the fast model's threshold for the
   same parameters with a ratio step ``A1 = A0 limit / index(A0)`` (exact for a proportional
   index), then secant steps through the last two simulated depths until a step is below
   ``tol_m / 4``: 2-3 simulations per cell, since the full model is nearly linear in the depth
   without irregularity. Where the secant does not
   settle (divergence, contact loss, more than 8 steps) it falls back to
-  :func:`solver.thresholds.find_threshold` (bracketing scan + Brent, ``tol_m``);
-* threshold cells with irregularity: :func:`solver.thresholds.threshold_cell` per seed.
+  :func:`solver.sweeps.thresholds.find_threshold` (bracketing scan + Brent, ``tol_m``);
+* threshold cells with irregularity: :func:`solver.sweeps.thresholds.threshold_cell` per seed.
 
 A threshold not reached up to ``max_depth_m`` is NaN ("not reached"); the fast closed form
 has no such cap.
@@ -48,9 +48,28 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
+from scipy.optimize import brentq
 
+from .exceptions import SolverDivergenceError
+from .excitation import build_excitation, run_geometry
+from .fast import evaluator_for
+from .irregularity import IrregularityProfile
 from .params import ModelParams
-from .targets import ObservationTarget, ThresholdTarget
+from .settlement import CosineTrough, NoSettlement
+from .simulate import cosine_trough, simulate
+from .sweeps.parallel import blas_threads
+from .sweeps.thresholds import (
+    CellTask,
+    DepthEvaluator,
+    Limit,
+    default_limits,
+    derive_seeds,
+    exceedance,
+    find_threshold,
+    scan_depths,
+    threshold_cell,
+)
+from .targets import ObservationTarget, ThresholdTarget, check_target_mode
 
 __all__ = ["TargetModel", "Prediction", "ItemTask", "run_item", "FAST_XTOL_M", "DEFAULT_TOL_M"]
 
@@ -81,14 +100,12 @@ def _deformation_key(params: ModelParams) -> tuple:
 class TargetModel:
     """Predicts a target's items for parameter sets (see the module docstring).
 
-    Picklable (a task of :func:`solver.parallel.run_tasks`): the unit-depth profiles computed
+    Picklable (a task of :func:`solver.sweeps.parallel.run_tasks`): the unit-depth profiles computed
     for the base parameters travel with it; other per-process caches are rebuilt.
     """
 
     def __init__(self, target: ThresholdTarget | ObservationTarget, mode: str = "fast",
                  tol_m: float = DEFAULT_TOL_M, max_depth_m: float | None = None):
-        from .targets import check_target_mode
-
         check_target_mode(target, mode)
         self.target = target
         self.mode = mode
@@ -114,9 +131,7 @@ class TargetModel:
         t = self.target
         return len(t.cells) if isinstance(t, ThresholdTarget) else len(t.observations)
 
-    def limits(self):
-        from .thresholds import default_limits
-
+    def limits(self) -> tuple[Limit, ...]:
         return default_limits(self.target.comfort_index)
 
     # ------------------------------------------------------------------ public
@@ -146,8 +161,6 @@ class TargetModel:
 
     # ------------------------------------------------------------------ fast
     def predict_fast(self, params: ModelParams) -> Prediction:
-        from .parallel import blas_threads
-
         with blas_threads(1):
             if isinstance(self.target, ThresholdTarget):
                 if self.target.irregularity == "none":
@@ -163,9 +176,6 @@ class TargetModel:
         waves = self.target.wavelengths_m
         if hit is not None and all(w in hit[1] for w in waves):
             return hit
-        from .fast import evaluator_for
-        from .simulate import build_excitation, cosine_trough, run_geometry
-
         model = evaluator_for(params).model
         prof: dict[float, np.ndarray] = {}
         dx = params.simulation.profile_dx_m
@@ -181,8 +191,6 @@ class TargetModel:
         return dx, prof
 
     def _fast_thresholds(self, params: ModelParams) -> Prediction:
-        from .fast import evaluator_for
-
         t = self.target
         dx, prof = self._unit_profiles(params)
         fe = evaluator_for(params)
@@ -224,8 +232,6 @@ class TargetModel:
     def _fast_qp_threshold(self, fe, speed: float, dx: float, unit_row: np.ndarray, limit,
                            upper: float) -> float:
         """First depth <= ``upper`` at which the fast Q/P reaches its limit (inf if none)."""
-        from scipy.optimize import brentq
-
         scan = upper * 2.0 ** -np.arange(6, -1, -1)
         r = fe.evaluate_rows(np.full(scan.size, speed), dx, scan[:, None, None] * unit_row[None])
         g = r.derailment_coefficient / limit.value - 1.0
@@ -245,10 +251,6 @@ class TargetModel:
     def _cell_excitation(self, params: ModelParams, wavelength: float, seed):
         """(dx, unit settlement profile (4, n), irregularity (4, n)) of one cell and seed, as
         :func:`solver.fast.fast_indices` builds them."""
-        from .fast import evaluator_for
-        from .settlement import NoSettlement
-        from .simulate import build_excitation, cosine_trough, run_geometry
-
         key = (_deformation_key(params), wavelength, seed, self.target.irregularity)
         hit = self._irr.get(key)
         if hit is not None:
@@ -269,11 +271,6 @@ class TargetModel:
         return out
 
     def _fast_thresholds_irregular(self, params: ModelParams) -> Prediction:
-        from scipy.optimize import brentq
-
-        from .fast import evaluator_for
-        from .thresholds import derive_seeds, scan_depths
-
         t = self.target
         fe = evaluator_for(params)
         seeds = derive_seeds(t.base_seed, t.n_seeds)
@@ -284,7 +281,7 @@ class TargetModel:
             for s in seeds:
                 dx, u, e = self._cell_excitation(params, w, s)
 
-                def ev(a: np.ndarray):
+                def ev(a: np.ndarray, u=u, e=e, v=v, dx=dx):
                     rows = a[:, None, None] * u[None] + e[None]
                     return fe.evaluate_rows(np.full(a.size, v), dx, rows)
 
@@ -327,16 +324,10 @@ class TargetModel:
     def _obs_excitations(self, params: ModelParams, i: int):
         """(dx, rows (n_seeds, 4, n)) of observation i: :func:`solver.simulate.simulate`'s
         excitation for each of its seeds."""
-        from .fast import evaluator_for
-        from .irregularity import IrregularityProfile
-        from .simulate import build_excitation, run_geometry
-
         key = (_deformation_key(params), i)
         hit = self._irr.get(key)
         if hit is not None:
             return hit
-        from .settlement import CosineTrough, NoSettlement
-
         o = self.target.observations[i]
         model = evaluator_for(params).model
         prof = o.irregularity if isinstance(o.irregularity, IrregularityProfile) else None
@@ -368,19 +359,19 @@ class TargetModel:
         return out
 
     def _fast_observations(self, params: ModelParams) -> Prediction:
-        from .fast import evaluator_for
-
         fe = evaluator_for(params)
         obs = self.target.observations
         vals = np.full(len(obs), np.nan)
         lost = np.zeros(len(obs), bool)
         for i, o in enumerate(obs):
             dx, rows = self._obs_excitations(params, i)
-            r = fe.evaluate(o.speed_kmh, dx, rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3])
+            r = fe.evaluate(o.speed_kmh, dx_m=dx, vertical_left_m=rows[:, 0],
+                            vertical_right_m=rows[:, 1], lateral_left_m=rows[:, 2],
+                            lateral_right_m=rows[:, 3])
             vals[i] = float(np.mean(getattr(r, o.index)))
-            lost[i] = bool(np.any(r.contact_loss))
-        notes = [f"{obs[i].name}: the fast model's wheel unloading reaches 0.8 (contact loss "
-                 "likely: the linear model does not hold there)" for i in np.flatnonzero(lost)]
+            lost[i] = bool(np.any(r.contact_lost))
+        notes = [f"{obs[i].name}: a wheel loses contact in the fast model (the linear model "
+                 "does not hold there)" for i in np.flatnonzero(lost)]
         return Prediction(vals, lost, 0, notes)
 
 
@@ -405,8 +396,6 @@ class ItemTask:
 
 def run_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
     """(value, contact lost, simulations, notes) of one item with the full solver."""
-    from .parallel import blas_threads
-
     with blas_threads(1):
         if isinstance(task.model.target, ThresholdTarget):
             return _full_threshold_item(task)
@@ -414,9 +403,6 @@ def run_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
 
 
 def _full_observation_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
-    from .exceptions import SolverDivergenceError
-    from .simulate import simulate
-
     o = task.model.target.observations[task.item]
     vals, lost, notes = [], False, []
     for s in o.seeds:
@@ -434,9 +420,6 @@ def _full_observation_item(task: ItemTask) -> tuple[float, bool, int, list[str]]
 
 
 def _full_threshold_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
-    from .thresholds import (CellTask, DepthEvaluator, derive_seeds, find_threshold,
-                             scan_depths, threshold_cell)
-
     m = task.model
     t = m.target
     c = t.cells[task.item]
@@ -461,8 +444,6 @@ def _full_threshold_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
             # without irregularity Q/P grows with the depth; it only matters if it reaches its
             # limit at a depth already simulated below the unloading threshold: bracket then
             upto = best if np.isfinite(best) else m.max_depth_m
-            from .thresholds import exceedance
-
             if np.isfinite(best) and not any(
                     exceedance(ev(a), lim) >= 0.0 for a in list(ev.cache) if a <= upto):
                 continue
@@ -482,8 +463,6 @@ def _full_threshold_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
 def _secant(ev, lim, start: float | None, tol_m: float, max_depth_m: float):
     """Threshold depth by secant from ``start``; None if not reached up to ``max_depth_m``;
     "fallback" where the iteration does not settle."""
-    from .thresholds import exceedance
-
     def g(a: float) -> tuple[float, bool]:
         e = ev(a)
         forced = e.diverged or not math.isfinite(e.indices.get(lim.index, math.nan)) or (

@@ -55,7 +55,10 @@ from typing import Any, Union
 import numpy as np
 import yaml
 
+from .irregularity import read_irregularity_csv
 from .settlement import CosineTrough, SampledProfile, SettlementProfile
+from .simulate import SPEED_RANGE_KMH
+from .sweeps.thresholds import COMFORT_INDICES, FAST_INDICES
 
 __all__ = ["OBSERVABLE_INDICES", "THRESHOLD_GROUPS", "ThresholdCell", "ThresholdTarget",
            "Observation", "ObservationTarget", "Target", "load_target", "target_from_dict",
@@ -258,8 +261,6 @@ def _resolve(base_dir: Path | None, name: str) -> Path:
 
 
 def _speed_range() -> tuple[float, float]:
-    from .simulate import SPEED_RANGE_KMH
-
     return SPEED_RANGE_KMH
 
 
@@ -269,8 +270,6 @@ def _fmt(v: float) -> str:
 
 # ----------------------------------------------------------------------------- threshold form
 def _threshold_target(data: dict[str, Any], source: str, max_depth_m: float | None) -> ThresholdTarget:
-    from .thresholds import COMFORT_INDICES
-
     unknown = sorted(set(data) - set(_THRESHOLD_KEYS) - set(_META_KEYS))
     if unknown:
         raise _err(source, f"unknown key(s) {unknown} in a threshold table; allowed: "
@@ -425,8 +424,6 @@ def _irregularity(source: str, path: str, spec: Any, base_dir: Path | None
         extra = sorted(set(spec) - {"file"})
         if extra:
             raise _err(source, f"{path}: unknown key(s) {extra} next to 'file'")
-        from .irregularity import read_irregularity_csv
-
         f = _resolve(base_dir, spec["file"])
         try:
             prof = read_irregularity_csv(f)
@@ -627,8 +624,6 @@ def load_target(path: str | os.PathLike, max_depth_m: float | None = None) -> Ta
 
 def check_target_mode(target: Target, mode: str) -> None:
     """ValueError if the fast evaluator cannot compute what ``target`` holds (``mode='fast'``)."""
-    from .thresholds import FAST_INDICES
-
     if mode not in ("fast", "full"):
         raise ValueError(f"mode={mode!r} is out of range: must be 'fast' or 'full'")
     if mode != "fast":

@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from .tunnel import DEFAULT_SOIL_LAYERS, SoilLayer, TunnelSection, soil_support
+from .tunnel import DEFAULT_SOIL_LAYERS, SoilLayer, SoilSupport, TunnelSection, soil_support
 from .validation import check_positive
 
 
@@ -33,7 +33,7 @@ class TunnelParams:
                 raise ValueError(f"TunnelParams.soil_layers[{i}]={layer!r} is not a SoilLayer")
         object.__setattr__(self, "soil_layers", layers)
 
-    def foundation(self):
+    def foundation(self) -> SoilSupport:
         """Soil support of the tunnel beam (cached by :func:`solver.tunnel.soil_support`)."""
         return soil_support(self.soil_layers, self.section, box_width_m=self.box_width_m)
 

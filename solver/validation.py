@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 
 def check_range(
@@ -62,7 +63,7 @@ def check_int_range(name: str, value: int, low: int, high: int | None = None) ->
     return v
 
 
-def coerce_field(name: str, value, annotation: str):
+def coerce_field(name: str, value, annotation: str) -> Any:
     """A value read from a parameter file, checked against its field's annotation.
 
     ``float`` / ``int`` fields take numbers (not booleans, lists or mappings); a string that

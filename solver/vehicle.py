@@ -26,8 +26,16 @@ from scipy.linalg import eigh
 
 from .params import GRAVITY_M_S2, VehicleParams
 
-DOF_PER_CAR = 35
-BODY, BOGIE_1, BOGIE_2 = 0, 5, 10
+#: DOF of the car body and of each bogie frame (y, z, roll, pitch, yaw) and of each wheelset
+#: (y, z, roll, yaw, spin); wheelsets per car
+N_BODY_DOF = 5
+N_WHEELSET_DOF = 5
+N_WHEELSETS_PER_CAR = 4
+#: first DOF of the car body, the front and the rear bogie frame and the front wheelset inside
+#: a car's block; the car's block size (35)
+BODY, BOGIE_1, BOGIE_2 = 0, N_BODY_DOF, 2 * N_BODY_DOF
+WHEELSET_1 = 3 * N_BODY_DOF
+DOF_PER_CAR = WHEELSET_1 + N_WHEELSETS_PER_CAR * N_WHEELSET_DOF
 # offsets of the 5 DOF inside a body block
 Y, Z, ROLL, PITCH, YAW = 0, 1, 2, 3, 4
 # wheelset blocks: y, z, roll, yaw, spin
@@ -39,7 +47,7 @@ DOF_NAMES_WHEELSET = ("y", "z", "roll", "yaw", "spin")
 
 def wheelset_start(car: int, w: int) -> int:
     """Index of the first DOF of wheelset ``w`` (0..3, front first) of car ``car``."""
-    return car * DOF_PER_CAR + 15 + 5 * w
+    return car * DOF_PER_CAR + WHEELSET_1 + N_WHEELSET_DOF * w
 
 
 def dof_names(n_cars: int = 1) -> list[str]:
@@ -48,7 +56,7 @@ def dof_names(n_cars: int = 1) -> list[str]:
     for c in range(n_cars):
         for part in ("body", "bogie1", "bogie2"):
             names += [f"car{c}.{part}.{n}" for n in DOF_NAMES_BODY]
-        for w in range(4):
+        for w in range(N_WHEELSETS_PER_CAR):
             names += [f"car{c}.ws{w + 1}.{n}" for n in DOF_NAMES_WHEELSET]
     return names
 
@@ -58,9 +66,10 @@ def _point_rows(n: int, start: int, r: tuple[float, float, float], wheelset: boo
     rx, ry, rz = r
     t = np.zeros((3, n))
     if wheelset:
-        iy, iz, iphi, ipsi, ibeta = (start + k for k in range(5))
+        iy, iz, iphi, ipsi, ibeta = (start + WS_Y, start + WS_Z, start + WS_ROLL,
+                                     start + WS_YAW, start + WS_SPIN)
     else:
-        iy, iz, iphi, ibeta, ipsi = (start + k for k in range(5))
+        iy, iz, iphi, ibeta, ipsi = start + Y, start + Z, start + ROLL, start + PITCH, start + YAW
     # ux = beta rz - psi ry
     t[0, ibeta] += rz
     t[0, ipsi] += -ry
@@ -88,7 +97,7 @@ class VehicleMatrices:
     stiffness: np.ndarray
     gravity_force: np.ndarray
     wheelset_x_m: np.ndarray
-    wheelset_dof: np.ndarray  # (n_ws, 5) indices of y, z, roll, yaw, spin
+    wheelset_dof: np.ndarray  # (n_ws, 5) indices of y, z, roll, yaw, spin (columns WS_*)
     n_cars: int
 
     @property
@@ -129,7 +138,7 @@ def assemble_vehicle(p: VehicleParams) -> VehicleMatrices:
             m[start + Y] = m[start + Z] = mass
             m[start + ROLL], m[start + PITCH], m[start + YAW] = jx, jy, jz
             fg[start + Z] = mass * GRAVITY_M_S2
-        for w in range(4):
+        for w in range(N_WHEELSETS_PER_CAR):
             s = wheelset_start(car, w)
             m[s + WS_Y] = m[s + WS_Z] = p.wheelset_mass_kg
             m[s + WS_ROLL] = p.wheelset_roll_inertia_kgm2
@@ -154,7 +163,7 @@ def assemble_vehicle(p: VehicleParams) -> VehicleMatrices:
                     add(tA, tB, kp, cp)
                 x_front = -car * p.car_length_m
                 ws_x.append(x_front + xb + xw)
-                ws_dof.append([s + q for q in range(5)])
+                ws_dof.append([s + q for q in (WS_Y, WS_Z, WS_ROLL, WS_YAW, WS_SPIN)])
     # positions relative to the front wheelset of the first car
     ws_x_arr = np.array(ws_x) - ws_x[0]
     return VehicleMatrices(mass=m, damping=c, stiffness=k, gravity_force=fg,

@@ -198,6 +198,7 @@ def test_bad_fit_fails_before_any_simulation(fit, bounds, message):
     (["--fit", KZ, "--target", "MISSING"], "does not exist"),
 ])
 def test_cli_errors_exit_2_before_any_simulation(tmp_path, capsys, monkeypatch, extra, message):
+    import solver.calibration as cal
     import solver.target_model as tm
 
     def boom(*a, **k):
@@ -205,6 +206,7 @@ def test_cli_errors_exit_2_before_any_simulation(tmp_path, capsys, monkeypatch, 
 
     monkeypatch.setattr(tm.TargetModel, "predict_fast", boom)
     monkeypatch.setattr(tm, "run_item", boom)
+    monkeypatch.setattr(cal, "run_item", boom)
     tp = tmp_path / "t.json"
     tp.write_text(json.dumps({"comfort": {"100": {"20": 0.03}}}))
     sp = tmp_path / "o.yaml"

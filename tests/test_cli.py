@@ -218,6 +218,23 @@ def test_irregularity_csv_short_warns(tmp_path, capsys):
     assert math.isfinite(s["car_body_acc_front"])
 
 
+def test_irregularity_csv_untapered_start_warns(tmp_path, capsys):
+    """A measured profile is tapered in over simulation.taper_m; only with taper_m = 0 does the
+    run start on the profile's own value, and then the CLI warns of the start-up transient."""
+    from solver.params import ModelParams, save_params
+
+    x = np.arange(-60.0, 120.0, 0.25)
+    csv = tmp_path / "offset.csv"
+    write_csv(csv, x, np.full(x.size, 0.5), np.full(x.size, 0.5), 0 * x, 0 * x, unit="mm")
+    argv = SHORT[:-2] + ["--irregularity-csv", str(csv)]
+    _, err = run_json(capsys, argv)
+    assert "without a taper" not in err
+    pfile = tmp_path / "untapered.yaml"
+    save_params(ModelParams().replace(simulation__taper_m=0.0), pfile)
+    _, err = run_json(capsys, argv + ["--params", str(pfile)])
+    assert "0.5 mm at the start of the run" in err and "simulation.taper_m = 0" in err
+
+
 @pytest.mark.parametrize("content", [
     "distance_m,left_vertical_m\n0,0\n1,0\n",                       # missing columns
     "distance_m,left_vertical_m,right_vertical_m,left_lateral_m,right_lateral_m\n"

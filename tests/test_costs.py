@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tunnelgym.costs import (cells_touched, comfort_cost_cny, delay_cost_cny, restriction_delay_s,
-                             restriction_zones)
+from tunnelgym.costs import cells_touched, comfort_cost_cny, delay_cost_cny, restriction_delay_s, restriction_zones
 from tunnelgym.scenario import load_scenario
 
 

@@ -308,7 +308,7 @@ def test_settlement_step_keeps_nothing_that_changes_the_draws(length_m):
     tr = sc.troughs
     from tunnelgym.settlement_process import MONTH_YEARS, power_law
 
-    for month in range(120):
+    for _month in range(120):
         a.step()
         # b: the step as it was, all recomputed (gamma(shape, scale), no kept state)
         t = b.troughs

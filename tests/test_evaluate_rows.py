@@ -30,7 +30,8 @@ def fe():
 
 def test_one_speed_equals_evaluate(fe):
     u = _rows()
-    a = fe.evaluate(80.0, 0.5, u[:, 0], u[:, 1], u[:, 2], u[:, 3], judge_from_m=40, judge_to_m=140)
+    a = fe.evaluate(80.0, dx_m=0.5, vertical_left_m=u[:, 0], vertical_right_m=u[:, 1],
+                    lateral_left_m=u[:, 2], lateral_right_m=u[:, 3], judge_from_m=40, judge_to_m=140)
     b = fe.evaluate_rows(np.full(4, 80.0), 0.5, u, judge_from_m=40, judge_to_m=140)
     for k in ("car_body_acc_front", "wheel_unloading", "derailment_coefficient", "contact_loss"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
@@ -41,7 +42,9 @@ def test_mixed_speeds_agree_with_one_call_per_speed(fe):
     speeds = np.array([80.0, 25.0, 45.0, 80.0])
     b = fe.evaluate_rows(speeds, 0.5, u, judge_from_m=40, judge_to_m=140)
     for i, v in enumerate(speeds):
-        a = fe.evaluate(v, 0.5, u[i, 0], u[i, 1], u[i, 2], u[i, 3], judge_from_m=40, judge_to_m=140)
+        a = fe.evaluate(v, dx_m=0.5, vertical_left_m=u[i:i + 1, 0], vertical_right_m=u[i:i + 1, 1],
+                        lateral_left_m=u[i:i + 1, 2], lateral_right_m=u[i:i + 1, 3], judge_from_m=40,
+                        judge_to_m=140)
         # the slower rows get more settle padding (a finer bin spacing), nothing else:
         # equal where the FFT length is the same, within 3 % elsewhere (measured: <= 1.6 %,
         # Q/P at 25 km/h)
@@ -58,7 +61,8 @@ def test_full_evaluate_rows_runs_each_row_at_its_speed():
     u = _rows(n_rows=2, seed=3)
     full = FullEvaluator()
     b = full.evaluate_rows([45.0, 80.0], 0.5, u, judge_from_m=40, judge_to_m=140)
-    a = full.evaluate(45.0, 0.5, u[:1, 0], u[:1, 1], u[:1, 2], u[:1, 3], judge_from_m=40, judge_to_m=140)
+    a = full.evaluate(45.0, dx_m=0.5, vertical_left_m=u[:1, 0], vertical_right_m=u[:1, 1],
+                      lateral_left_m=u[:1, 2], lateral_right_m=u[:1, 3], judge_from_m=40, judge_to_m=140)
     assert b.car_body_acc_front[0] == a.car_body_acc_front[0]
 
 

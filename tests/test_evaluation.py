@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import tunnelgym  # noqa: F401  (registers the ids)
-from agents.evaluation import (EpisodeStats, bootstrap_ci, evaluate_policy_episodes,
-                               paired_difference, summarize)
+from agents.evaluation import EpisodeStats, bootstrap_ci, evaluate_policy_episodes, paired_difference, summarize
 from agents.heuristics import DoNothing, PracticeRules, ThresholdMaintenance
 
 ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v0"

@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 
 import tunnelgym  # noqa: F401  (registers the ids)
-from agents.heuristics import (HEURISTICS, DoNothing, PracticeRules, PreventiveGrouting,
-                               SpeedRestrictionOnExceedance, ThresholdMaintenance, make_heuristic)
+from agents.heuristics import (
+    HEURISTICS,
+    DoNothing,
+    PracticeRules,
+    PreventiveGrouting,
+    SpeedRestrictionOnExceedance,
+    ThresholdMaintenance,
+    make_heuristic,
+)
 from tunnelgym.env import FEATURE_SCALE, FEATURES
 
 ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v0"

@@ -1,6 +1,7 @@
 """Tests for solver.irregularity (spec section 5)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -33,7 +34,7 @@ def test_constants_and_levels():
     assert german_spectrum("German-High") == GERMAN_HIGH == german_spectrum("high") == GermanSpectrum.high()
     with pytest.raises(ValueError, match="level='medium'"):
         german_spectrum("medium")
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         GERMAN_LOW.A_v = 1.0  # frozen
 
 
@@ -337,7 +338,8 @@ def test_csv_mm_columns_any_order_comments(tmp_path):
         ("distance_m,left_vertical_m,right_vertical_m,left_lateral_m\n0,0,0,0\n1,0,0,0\n",
          r"line 1: missing column\(s\) \['right_lateral_m'\]"),
         (HEADER.strip() + ",speed_kmh\n0,0,0,0,0,1\n1,0,0,0,0,1\n", r"line 1: unexpected column\(s\) \['speed_kmh'\]"),
-        (HEADER.strip() + ",left_vertical_mm\n0,0,0,0,0,1\n1,0,0,0,0,1\n", "line 1: column 'left_vertical_m' given more than once"),
+        (HEADER.strip() + ",left_vertical_mm\n0,0,0,0,0,1\n1,0,0,0,0,1\n",
+         "line 1: column 'left_vertical_m' given more than once"),
         (HEADER + "0,0,0,0,0\n1,0,abc,0,0\n", r"line 3: column 'right_vertical_m': 'abc' is not a number"),
         (HEADER + "0,0,0,0,0\n1,0,,0,0\n", r"line 3: column 'right_vertical_m': '' is not a number"),
         (HEADER + "0,0,0,0,0\n1,nan,0,0,0\n", "line 3: column 'left_vertical_m': 'nan' is out of range"),

@@ -12,13 +12,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.fast import CONTACT_LOSS_UNLOADING, FastEvaluator, FastResult
+from solver.excitation import chord_referenced
+from solver.fast import FastEvaluator, FastResult
 from solver.full_evaluator import FullEvaluator
 from solver.indices import WHEEL_FORCE_FILTER_HZ, lowpass
 from solver.irregularity import sample_german
 from solver.params import ModelParams
-from solver.parallel import InProcessExecutor, make_executor
-from solver.simulate import chord_referenced, simulate_arrays
+from solver.simulate import simulate_arrays
+from solver.sweeps.parallel import InProcessExecutor, make_executor
+
+
+def profile_kw(dx_m, u):
+    """Keyword arguments of ``evaluate`` for the profiles u = (vertical left, vertical right
+    [, lateral left, lateral right]), each (n_sections, n_x)."""
+    names = ("vertical_left_m", "vertical_right_m", "lateral_left_m", "lateral_right_m")
+    return dict(dx_m=dx_m, **dict(zip(names, u)))
 
 DX = 0.5
 WINDOW_M = 145.0
@@ -70,7 +78,7 @@ def test_output_samples_map_to_front_wheelset_position(fe, kmh):
     dx, xb = 0.05, 50.0
     x = np.arange(0.0, 80.0 + 1e-9, dx)
     z = trough(x, xb, 2.0, 0.002)
-    X, y = fe.histories(kmh, dx, z, z)
+    X, y = fe.histories(kmh, dx_m=dx, vertical_left_m=z[None], vertical_right_m=z[None])
     n = fe.n_fft(x.size, dx, kmh)
     assert X[1] == pytest.approx(dx * n / X.size)
     assert X[1] > 4 * dx  # the output grid is coarser: a wrong mapping cannot pass
@@ -84,8 +92,10 @@ def test_output_samples_map_to_front_wheelset_position(fe, kmh):
     assert abs(X[sel][np.argmin(dP)] - X[sel][np.argmin(ref)]) <= X[1] + 1e-9
     assert abs(X[sel][np.argmin(dP)] - xb) < 1.5  # unloading where the front wheel meets it
     # judged ranges: before the dip nothing, around it the front wheel's peak
-    before = fe.evaluate(kmh, dx, z, z, judge_from_m=0.0, judge_to_m=xb - 3.0)
-    at = fe.evaluate(kmh, dx, z, z, judge_from_m=xb - 3.0, judge_to_m=xb + 1.5)
+    before = fe.evaluate(kmh, **profile_kw(dx, [z[None], z[None]]), judge_from_m=0.0,
+                         judge_to_m=xb - 3.0)
+    at = fe.evaluate(kmh, **profile_kw(dx, [z[None], z[None]]), judge_from_m=xb - 3.0,
+                     judge_to_m=xb + 1.5)
     assert before.wheel_unloading[0] < 0.05 * at.wheel_unloading[0]
     # the peak of the judged samples, refined by a parabola (the output grid is ~2 f_max)
     assert at.wheel_unloading[0] == pytest.approx(-dP.min() / P0, rel=0.1)
@@ -97,9 +107,9 @@ def test_judged_range_covering_everything_equals_unrestricted(fe):
     unrestricted run exactly."""
     prof = window(20.0, 0.015, seed=3, centre_m=70.0)
     L = (prof.shape[1] - 1) * DX
-    whole = fe.evaluate(80, DX, *prof[:, None])
+    whole = fe.evaluate(80, **profile_kw(DX, prof[:, None]))
     for kw in (dict(judge_from_m=0.0, judge_to_m=L), dict(judge_from_m=0.0), dict(judge_to_m=L)):
-        part = fe.evaluate(80, DX, *prof[:, None], **kw)
+        part = fe.evaluate(80, **profile_kw(DX, prof[:, None]), **kw)
         for key in KEYS + ("contact_loss",):
             assert getattr(part, key)[0] == getattr(whole, key)[0], (kw, key)
     a = simulate_arrays(80, DX, *prof)
@@ -120,9 +130,10 @@ def test_trough_outside_judged_range_does_not_count(fe, kmh):
     is nearly that of the trough inside the range, 0.0325)."""
     rows = [window(20.0, 0.015, None, centre_m=c, length_m=200.0) for c in (12.0, 90.0, 160.0)]
     prof = np.stack(rows, axis=1)  # (4, 3, n_x)
-    fast = fe.evaluate(kmh, DX, *prof, judge_from_m=JUDGE[0], judge_to_m=JUDGE[1])
-    full = FullEvaluator().evaluate(kmh, DX, *prof, judge_from_m=JUDGE[0], judge_to_m=JUDGE[1])
-    unjudged = fe.evaluate(kmh, DX, *prof)
+    fast = fe.evaluate(kmh, **profile_kw(DX, prof), judge_from_m=JUDGE[0], judge_to_m=JUDGE[1])
+    full = FullEvaluator().evaluate(kmh, **profile_kw(DX, prof), judge_from_m=JUDGE[0],
+                                    judge_to_m=JUDGE[1])
+    unjudged = fe.evaluate(kmh, **profile_kw(DX, prof))
     before, inside, after = 0, 1, 2
     for res in (fast, full):
         for key in ("car_body_acc_front", "car_body_acc_centre", "wheel_unloading"):
@@ -145,8 +156,9 @@ def test_fast_agrees_with_full_on_judged_windows(fe, kmh):
     rows = [window(20.0, 0.015, None), window(20.0, 0.015, 1),
             window(40.0, 0.04, None), window(40.0, 0.04, 2)]
     prof = np.stack(rows, axis=1)
-    fast = fe.evaluate(kmh, DX, *prof, judge_from_m=JUDGE[0], judge_to_m=JUDGE[1])
-    full = FullEvaluator().evaluate(kmh, DX, *prof, judge_from_m=JUDGE[0], judge_to_m=JUDGE[1])
+    fast = fe.evaluate(kmh, **profile_kw(DX, prof), judge_from_m=JUDGE[0], judge_to_m=JUDGE[1])
+    full = FullEvaluator().evaluate(kmh, **profile_kw(DX, prof), judge_from_m=JUDGE[0],
+                                    judge_to_m=JUDGE[1])
     assert full.car_body_acc_front.shape == (len(rows),)
     assert not fast.contact_loss.any() and not full.contact_loss.any()
     _assert_agree(fast, full, f"{kmh} km/h")
@@ -174,15 +186,16 @@ def test_simulate_arrays_refers_to_the_chord_and_judges_positions():
 
 
 def test_full_evaluator_contact_loss_definition(monkeypatch):
-    """contact_loss = unloading >= CONTACT_LOSS_UNLOADING, OR'ed with the solver's own flag."""
+    """contact_loss is the solver's own flag: the one definition of both evaluators
+    (solver.indices.contact_lost); a high unloading alone is no contact loss (issue 8)."""
     import solver.full_evaluator as fmod
 
-    rows = iter([(0.1, 0.1, CONTACT_LOSS_UNLOADING, 0.1, False), (0.1, 0.1, 0.3, 0.1, True),
+    rows = iter([(0.1, 0.1, 0.8, 0.1, False), (0.1, 0.1, 1.0, 0.1, True),
                  (0.1, 0.1, 0.3, 0.1, False)])
     monkeypatch.setattr(fmod, "evaluate_row", lambda task: next(rows))
     prof = np.zeros((3, 60))
-    res = FullEvaluator().evaluate(80, DX, prof, prof)
-    assert res.contact_loss.tolist() == [True, True, False]
+    res = FullEvaluator().evaluate(80, **profile_kw(DX, [prof, prof]))
+    assert res.contact_loss.tolist() == [False, True, False]
 
 
 def test_full_evaluator_pool_equals_in_process():
@@ -190,10 +203,10 @@ def test_full_evaluator_pool_equals_in_process():
     prof = np.stack([window(20.0, 0.015, 5, length_m=80.0, centre_m=55.0),
                      window(40.0, 0.04, 6, length_m=80.0, centre_m=55.0)], axis=1)
     kw = dict(judge_from_m=30.0, judge_to_m=75.0)
-    a = FullEvaluator(executor=InProcessExecutor()).evaluate(80, DX, *prof, **kw)
+    a = FullEvaluator(executor=InProcessExecutor()).evaluate(80, **profile_kw(DX, prof), **kw)
     with make_executor(2, mp_context="auto") as ex:
-        b = FullEvaluator(executor=ex).evaluate(80, DX, *prof, **kw)
-    c = FullEvaluator().evaluate(80, DX, *prof, **kw)
+        b = FullEvaluator(executor=ex).evaluate(80, **profile_kw(DX, prof), **kw)
+    c = FullEvaluator().evaluate(80, **profile_kw(DX, prof), **kw)
     for key in KEYS + ("contact_loss",):
         np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
         np.testing.assert_array_equal(getattr(a, key), getattr(c, key), err_msg=key)
@@ -212,11 +225,11 @@ def test_full_evaluator_pool_equals_in_process():
 def test_bad_judged_ranges_raise(fe, kw, match):
     prof = np.zeros((2, 120))  # L = 119 * 0.5 = 59.5 m
     with pytest.raises(ValueError, match=match):
-        fe.evaluate(80, DX, prof, prof, **kw)
+        fe.evaluate(80, **profile_kw(DX, [prof, prof]), **kw)
     with pytest.raises(ValueError, match=match):
         simulate_arrays(80, DX, prof[0], prof[0], **kw)
     with pytest.raises(ValueError, match=match):
-        FullEvaluator().evaluate(80, DX, prof, prof, **kw)
+        FullEvaluator().evaluate(80, **profile_kw(DX, [prof, prof]), **kw)
 
 
 def test_simulate_arrays_bad_input():
@@ -238,9 +251,9 @@ def test_simulate_arrays_bad_input():
     with pytest.raises(ValueError, match="mode="):
         simulate_arrays(80, DX, z, z, mode="bogus")
     with pytest.raises(ValueError, match="shapes differ"):
-        FullEvaluator().evaluate(80, DX, np.zeros((2, 120)), np.zeros((3, 120)))
+        FullEvaluator().evaluate(80, **profile_kw(DX, [np.zeros((2, 120)), np.zeros((3, 120))]))
     with pytest.raises(ValueError, match="wheel span"):
-        FullEvaluator().evaluate(80, DX, np.zeros((2, 20)), np.zeros((2, 20)))
+        FullEvaluator().evaluate(80, **profile_kw(DX, [np.zeros((2, 20)), np.zeros((2, 20))]))
     with pytest.raises(ValueError, match="executor="):
         FullEvaluator(executor="pool")
     with pytest.raises(ValueError, match="mode="):

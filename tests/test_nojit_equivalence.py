@@ -42,7 +42,8 @@ for mode in modes:
 if %r:
     rng = np.random.default_rng(1)
     prof = rng.normal(scale=1e-3, size=(4, 2, 200))
-    f = FastEvaluator().evaluate(80, 0.5, *prof)
+    f = FastEvaluator().evaluate(80, dx_m=0.5, vertical_left_m=prof[0], vertical_right_m=prof[1],
+                                 lateral_left_m=prof[2], lateral_right_m=prof[3])
     out["fast"] = [float(v) for v in f.wheel_unloading]
 print(json.dumps(out))
 """
@@ -57,8 +58,7 @@ def _interpreted(modes, fast):
 
 
 def _check_run(mode, ref):
-    from reference.cases import (SATURATION_DISTANCE_M, SATURATION_SPEED_M_S,
-                                 contact_loss_and_saturation_excitation)
+    from reference.cases import SATURATION_DISTANCE_M, SATURATION_SPEED_M_S, contact_loss_and_saturation_excitation
 
     r = run(build_model(ModelParams()), contact_loss_and_saturation_excitation(),
             SATURATION_SPEED_M_S, 0.0, SATURATION_DISTANCE_M, mode)
@@ -77,7 +77,8 @@ def test_compiled_equals_interpreted():
     assert r.contact_counts["no_contact"] > 100 and r.contact_counts["creep_saturated"] > 100
     rng = np.random.default_rng(1)
     prof = rng.normal(scale=1e-3, size=(4, 2, 200))
-    f = FastEvaluator().evaluate(80, 0.5, *prof)
+    f = FastEvaluator().evaluate(80, dx_m=0.5, vertical_left_m=prof[0], vertical_right_m=prof[1],
+                                 lateral_left_m=prof[2], lateral_right_m=prof[3])
     np.testing.assert_allclose(f.wheel_unloading, ref["fast"], rtol=1e-4)
 
 

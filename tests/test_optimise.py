@@ -13,7 +13,7 @@ import tunnelgym  # noqa: F401  (registers the ids)
 from agents.evaluation import evaluate_policy_episodes
 from agents.heuristics import HEURISTICS, make_heuristic
 from agents.optimise import OptimisationResult, optimise_heuristic
-from solver.parallel import InProcessExecutor
+from solver.sweeps.parallel import InProcessExecutor
 
 ENV = "tunnelgym/TunnelMaintenanceSmall-v0"
 KW = {"horizon_months": 6, "max_episode_steps": 6}
@@ -133,7 +133,7 @@ def test_cmaes_sampler_runs_or_explains():
 def test_search_space_is_within_the_valid_ranges():
     for name, cls in HEURISTICS.items():
         specs = cls.param_specs()
-        for k, (d, lo, hi, _) in cls.search_space().items():
+        for k, (_d, lo, hi, _) in cls.search_space().items():
             assert specs[k][1] <= lo < hi <= specs[k][2], (name, k)
         assert "capacity" not in cls.search_space() and "shim_reserve_mm" not in cls.search_space()
     r = optimise_heuristic("threshold-maintenance", ENV, n_trials=3, n_episodes=1, seed=0, env_kwargs=KW)

@@ -1,7 +1,7 @@
-"""Executors of the sweeps (solver.parallel): in-process, local process pool, Dask LocalCluster.
+"""Executors of the sweeps (solver.sweeps.parallel): in-process, local process pool, Dask LocalCluster.
 
 The pool and the Dask cluster must give the same thresholds as the in-process run, bit for bit:
-sweep tasks run with one BLAS thread everywhere (solver.parallel.blas_threads), as Dask workers
+sweep tasks run with one BLAS thread everywhere (solver.sweeps.parallel.blas_threads), as Dask workers
 do anyway (the nanny sets OMP/OPENBLAS/MKL_NUM_THREADS=1 -- in the parent's os.environ too,
 which the Dask test restores afterwards).
 """
@@ -10,15 +10,25 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import math
+import multiprocessing
 import operator
 import os
+import subprocess
+import sys
 import time
 
 import pytest
 
-from solver.parallel import (InProcessExecutor, chunk, executor_kind, is_warm, make_executor,
-                             run_tasks, warm_worker)
-from solver.thresholds import compute_thresholds, default_limits
+from solver.sweeps.parallel import (
+    InProcessExecutor,
+    chunk,
+    executor_kind,
+    is_warm,
+    make_executor,
+    run_tasks,
+    warm_worker,
+)
+from solver.sweeps.thresholds import compute_thresholds, default_limits
 
 COMFORT = default_limits()[0]
 _BLAS_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -67,6 +77,33 @@ def test_run_tasks_keeps_order_and_reraises():
         assert run_tasks(abs, [-1, -2], ex, progress=True, desc="t") == [1, 2]
 
 
+_START_METHODS = """
+from tqdm import tqdm
+from solver.sweeps.parallel import make_executor, run_tasks
+
+def sweep(progress):
+    with make_executor(workers=2) as ex:
+        assert run_tasks(abs, [-1, -2, -3], ex, progress=progress) == [1, 2, 3]
+        return ex._mp_context.get_start_method()
+
+methods = [sweep(True), sweep(False), sweep(True)]  # bars hidden: stderr is a pipe
+with tqdm(total=1, disable=True):  # a hidden bar elsewhere leaves tqdm's monitor running
+    pass
+methods.append(sweep(True))
+print(" ".join(methods))
+"""
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(), reason="no fork")
+def test_later_local_pools_still_fork():
+    """A hidden tqdm bar starts tqdm's monitor thread and never stops it; the sweeps create no
+    hidden bar and the start-method choice ignores that thread, so every pool forks."""
+    out = subprocess.run([sys.executable, "-c", _START_METHODS], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["fork"] * 4
+
+
 def test_make_executor_rejects_bad_workers():
     for bad in (0, -2, 1.5, True):
         with pytest.raises(ValueError, match="workers"):
@@ -83,7 +120,7 @@ def test_warm_worker_once_per_process():
 
 
 def test_blas_threads_restores_the_count():
-    from solver.parallel import _openblas_controls, blas_threads
+    from solver.sweeps.parallel import _openblas_controls, blas_threads
 
     before = [get() for get, _ in _openblas_controls()]
     with blas_threads(1):

@@ -11,7 +11,7 @@ from agents.evaluation import evaluate_policy_episodes
 from agents.heuristics import make_heuristic
 from agents.parallel_evaluation import evaluate_parallel, join_stats
 from agents.policy_spec import PolicySpec, policy_spec
-from solver.parallel import make_executor
+from solver.sweeps.parallel import make_executor
 from tunnelgym.cli import main
 
 SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"

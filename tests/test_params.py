@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from solver.params import (ContactParams, ModelParams, SimulationParams, TrackParams,
-                           VehicleParams, load_params, save_params)
+from solver.params import (
+    ContactParams,
+    ModelParams,
+    SimulationParams,
+    TrackParams,
+    VehicleParams,
+    load_params,
+    save_params,
+)
 from solver.simulate import simulate
 
 

@@ -19,8 +19,7 @@ import warnings
 import pytest
 
 import solver.params as params_module
-from solver.params import (ContactParams, ModelParams, VehicleParams, load_params,
-                           params_from_dict, params_to_dict)
+from solver.params import ContactParams, ModelParams, VehicleParams, load_params, params_from_dict, params_to_dict
 
 
 def _paragraph(doc: str, word: str) -> str:

@@ -76,3 +76,48 @@ def test_train_with_pretraining_evaluates_the_clone_first(tmp_path):
         train("maskable-ppo", SMALL, 128, 0, tmp_path / "bad", n_envs=2, hyperparams=hp, env_kwargs=KW,
               pretrain="no-such-policy")
     assert not (tmp_path / "bad").exists()
+
+
+def test_labelled_episodes_record_the_teacher_on_the_actors_states():
+    env = gym.make(SMALL, **KW)
+    teacher = make_heuristic("threshold-maintenance", env)
+    actor = make_heuristic("do-nothing", env)
+    played = collect_demonstrations(teacher, env, 2, seed=300, actor=actor)
+    alone = collect_demonstrations(actor, env, 2, seed=300)
+    # the states (and rewards) are the actor's, the actions the teacher's
+    np.testing.assert_array_equal(played.obs, alone.obs)
+    np.testing.assert_array_equal(played.rewards, alone.rewards)
+    np.testing.assert_array_equal(alone.actions, 0)
+    relabelled = np.array([teacher.predict(o, action_masks=m)[0] for o, m in zip(played.obs, played.masks)])
+    np.testing.assert_array_equal(played.actions, relabelled)
+    assert np.any(played.actions[:, 1::2] > 0)
+
+
+def test_dagger_rounds_aggregate_the_clones_episodes():
+    from sb3_contrib import MaskablePPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.pretrain import dagger
+    from agents.training import _LivePolicy
+
+    env = gym.make(SMALL, **KW)
+    venv = VecNormalize(make_training_env(SMALL, 1, 0, KW))
+    model = MaskablePPO("MlpPolicy", venv, seed=0, policy_kwargs={"net_arch": [32, 32]})
+    teacher = make_heuristic("threshold-maintenance", env)
+    actors = []
+
+    def make_actor():
+        actors.append(_LivePolicy(model, venv, "clone"))
+        return actors[-1]
+
+    res = dagger(model, teacher, env, 3, 300, rounds=2, epochs=3, make_actor=make_actor)
+    # 3 teacher episodes + 2 rounds x 3 clone episodes of at most 12 months (a safety incident ends one)
+    assert res["rounds"] == 2 and 3 * 12 < res["transitions"] <= 3 * 3 * 12 and len(res["clone_cost_per_round"]) == 2
+    assert len(actors) == 2 and all(c > 0 for c in res["clone_cost_per_round"])
+    # each round's actor sees the statistics refitted so far, not those of the untrained model
+    assert not np.array_equal(actors[0]._mean, np.zeros_like(actors[0]._mean))
+    with pytest.raises(ValueError, match="make_actor=None is invalid"):
+        dagger(model, teacher, env, 1, 300, rounds=1)
+    with pytest.raises(ValueError, match="rounds=-1 is invalid"):
+        dagger(model, teacher, env, 1, 300, rounds=-1)
+    venv.close()

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from solver.fe_beam import fe_rail_profile_from_settlement, fe_static_point_load
 from solver.rail_deformation import (
     DEFAULT_RAIL_EI_NM2,
     DEFAULT_SLAB_EI_NM2,
@@ -29,6 +28,7 @@ from analytical.winkler import (
     hetenyi_deflection,
     moving_load_peak_deflection,
 )
+from reference.fe_beam import fe_rail_profile_from_settlement, fe_static_point_load
 
 EI_RAIL = 2.059e11 * 3.217e-5
 P0 = 75.71e3

@@ -15,8 +15,15 @@ import pytest
 from solver.fast import FastEvaluator, FastResult
 from solver.full_evaluator import FullEvaluator
 from solver.irregularity import sample_german
-from solver.parallel import make_executor
 from solver.simulate import simulate_arrays, simulate_arrays_ranges
+from solver.sweeps.parallel import make_executor
+
+
+def profile_kw(dx_m, u):
+    """Keyword arguments of ``evaluate`` for the profiles u = (vertical left, vertical right
+    [, lateral left, lateral right]), each (n_sections, n_x)."""
+    names = ("vertical_left_m", "vertical_right_m", "lateral_left_m", "lateral_right_m")
+    return dict(dx_m=dx_m, **dict(zip(names, u)))
 
 DX = 0.5
 LEAD, SECTION, TRAIL = 40.0, 100.0, 5.0
@@ -97,7 +104,7 @@ def test_single_range_runs_equal_evaluate_rows(fe):
     runs = _concat(fe.evaluate_runs(speeds, DX, wins, rng))
     rows = fe.evaluate_rows(speeds, DX, wins, judge_from_m=LEAD, judge_to_m=LEAD + SECTION)
     for i in range(12):
-        one = fe.evaluate(speeds[i], DX, *wins[i][:, None], judge_from_m=LEAD,
+        one = fe.evaluate(speeds[i], **profile_kw(DX, wins[i][:, None]), judge_from_m=LEAD,
                           judge_to_m=LEAD + SECTION)
         for key in ALL:
             assert getattr(runs, key)[i] == getattr(one, key)[0], (i, key)
@@ -120,7 +127,7 @@ def test_each_range_of_a_run_equals_that_range_alone(fe):
     for r, (kmh, prof, jr) in enumerate(zip(speeds, profs, ranges)):
         assert res[r].wheel_unloading.shape == (len(jr),)
         for i, (lo, hi) in enumerate(jr):
-            one = fe.evaluate(kmh, DX, *prof[:, None], judge_from_m=lo, judge_to_m=hi)
+            one = fe.evaluate(kmh, **profile_kw(DX, prof[:, None]), judge_from_m=lo, judge_to_m=hi)
             for key in ALL:
                 assert getattr(res[r], key)[i] == getattr(one, key)[0], (r, i, key)
     assert res[0].wheel_unloading[2] == res[0].wheel_unloading[:2].max()
@@ -167,7 +174,7 @@ def test_three_section_run_matches_separate_windows_fast(fe, kmh):
     if carried:
         assert run.car_body_acc_centre[2] - win.car_body_acc_centre[2] > 0.015
         # section 2 in a window with an 80 m lead: X in [160, 345] of the run
-        longer = fe.evaluate(kmh, DX, *prof[:, int(160 / DX):, None].transpose(0, 2, 1),
+        longer = fe.evaluate(kmh, **profile_kw(DX, prof[:, int(160 / DX):, None].transpose(0, 2, 1)),
                              judge_from_m=80.0, judge_to_m=180.0)
         for key in KEYS:
             assert _within(getattr(run, key)[2], getattr(longer, key)[0], key), key
@@ -290,15 +297,16 @@ def test_bad_input_raises(fe, monkeypatch, args, match):
 
 
 def test_bad_input_raises_full_only(monkeypatch):
-    """The full solver needs each run at least the wheel span long; simulate_arrays_ranges
-    names its ranges."""
+    """Each run must be at least the wheel span long (the full solver and, since issue 8, the
+    fast evaluator too); simulate_arrays_ranges names its ranges."""
     import solver.full_evaluator as fmod
 
     monkeypatch.setattr(fmod, "evaluate_run", lambda task: (_ for _ in ()).throw(AssertionError))
     short = np.zeros((4, 20))  # 9.5 m
     with pytest.raises(ValueError, match=r"profiles_m\[1\] has profile length .* 9.5 m .*span"):
         FullEvaluator().evaluate_runs([80, 80], DX, [Z, short], [[[0, 10]], [[0, 5]]])
-    FastEvaluator().evaluate_runs([80], DX, [short], [[[0, 5]]])  # the fast one has no minimum
+    with pytest.raises(ValueError, match=r"profiles_m\[0\] has profile length .* 9.5 m .*span"):
+        FastEvaluator().evaluate_runs([80], DX, [short], [[[0, 5]]])
     with pytest.raises(ValueError, match=r"judge_ranges_m\[1\] = \[50.0, 70.0\] .*judge_to_m=70.0"):
         simulate_arrays_ranges(80, DX, *Z, judge_ranges_m=[[0, 10], [50, 70]])
     with pytest.raises(ValueError, match=r"judge_ranges_m has shape \(3,\)"):

@@ -82,10 +82,13 @@ def test_gaussian_trough_shape():
     assert p(xc) == pytest.approx(A)
     assert float(p(xc + i)) == pytest.approx(A * math.exp(-0.5))  # inflection point
     x = np.linspace(0, 60, 601)
+    # the whole profile against the closed form A exp(-(x - xc)^2 / (2 i^2))
+    np.testing.assert_allclose(p(x), A * np.exp(-0.5 * ((x - xc) / i) ** 2), rtol=1e-14, atol=0)
     np.testing.assert_allclose(p(x), p(2 * xc - x), rtol=1e-13)  # symmetric
     assert p.support() == (-math.inf, math.inf)
     lo, hi = p.extent(1e-6)
     assert float(p(hi)) == pytest.approx(1e-6 * A, rel=1e-9)
+    assert hi - xc == pytest.approx(i * math.sqrt(-2.0 * math.log(1e-6)), rel=1e-12)
     assert hi - xc == pytest.approx(xc - lo)
     assert GaussianTrough(0.0, 4.0).support() == (0.0, 0.0)
 
@@ -150,6 +153,11 @@ def test_composite_sums_parts():
     assert len(total.parts) == 3  # flattened
     x = np.linspace(-20, 20, 401)
     np.testing.assert_allclose(total(x), a(x) + b(x) + c(x), rtol=0, atol=1e-16)
+    # and against the closed forms typed here: cosine over [-5, 5], Gaussian, hat on [-2, 2]
+    ref = (np.where(np.abs(x) <= 5.0, 0.05 * (1 - np.cos(2 * np.pi * (x + 5.0) / 10.0)), 0.0)
+           + 0.05 * np.exp(-0.5 * ((x - 4.0) / 3.0) ** 2)
+           + np.where(np.abs(x) <= 2.0, 0.01 * (1 - np.abs(x) / 2.0), 0.0))
+    np.testing.assert_allclose(total(x), ref, rtol=0, atol=1e-15)
     assert total.support() == (-math.inf, math.inf)
     np.testing.assert_allclose(sum([a, b, c])(x), total(x))
     two = CosineTrough(10.0, 0.1, 0.0) + CosineTrough(10.0, 0.05, 30.0)

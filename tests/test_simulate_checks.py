@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from solver.irregularity import IrregularityProfile, write_irregularity_csv, read_irregularity_csv
+from solver.excitation import build_excitation, run_geometry
+from solver.irregularity import IrregularityProfile, read_irregularity_csv, write_irregularity_csv
 from solver.model import build_model, track_for
 from solver.params import ModelParams
 from solver.settlement import CompositeProfile, GaussianTrough, SampledProfile
-from solver.simulate import build_excitation, cosine_trough, run, run_geometry, simulate
+from solver.simulate import cosine_trough, run, simulate
 from solver.track import BASIS_SINE
 
 KEYS = ("car_body_acc_front", "car_body_acc_centre", "wheel_unloading", "derailment_coefficient")
@@ -36,7 +37,11 @@ def test_ring_agrees_with_long_straight_track(irregularity):
 
 def test_quasi_static_limit():
     """Spec 9.8: v/s far below body bounce -> body acc above the front bogie at the trough
-    bottom ~ 2 pi^2 A v^2 / s^2; the run's peak is about 1.2-1.25 times that."""
+    bottom ~ 2 pi^2 A v^2 / s^2 (measured 0.998 of it). The run's peak is 1.15-1.2 times that
+    (measured 1.173 at 20 km/h): the profile's curvature jumps at the trough's ends and the body
+    overshoots the jump. The bogie's wheelbase spreads the jump over 2 d1 / v, so the overshoot
+    shrinks at lower speed (1.02 at 10 km/h): the spec's "about 1.2-1.25, even at 10 km/h" is
+    not this model's figure."""
     A, s, kmh = 0.1, 80.0, 20.0
     v = kmh / 3.6
     r = simulate(kmh, cosine_trough(s, A), "none", mode="vertical")
@@ -47,7 +52,7 @@ def test_quasi_static_limit():
     acc = r.car_body_acc_front
     assert abs(acc[i]) == pytest.approx(expected, rel=0.03)  # z is downward: acc[i] < 0
     ratio = np.max(np.abs(acc)) / expected
-    assert 1.1 < ratio < 1.35
+    assert 1.15 < ratio < 1.2
 
 
 def test_agrees_with_solve_ivp_on_rigid_track():
@@ -115,21 +120,54 @@ def test_same_seed_same_result_and_different_seed_differs():
 
 def test_response_grows_with_depth_and_speed_and_falls_with_wavelength():
     """Spec section 8 trends on the full model."""
-    acc = lambda kmh, s, A: simulate(kmh, cosine_trough(s, A), mode="vertical").indices["car_body_acc_front"]
+    def acc(kmh, s, A):
+        return simulate(kmh, cosine_trough(s, A), mode="vertical").indices["car_body_acc_front"]
+
     assert acc(100, 40, 0.02) < acc(100, 40, 0.04)
     assert acc(80, 20, 0.02) < acc(110, 20, 0.02)
     assert acc(100, 20, 0.03) > acc(100, 60, 0.03)
 
 
-def test_settlement_shapes_and_measured_irregularity(tmp_path):
-    """Gaussian, sampled and several troughs run; a measured CSV irregularity enters unchanged."""
-    several = CompositeProfile([cosine_trough(20, 0.01, centre_m=0.0),
-                                GaussianTrough(depth_m=0.01, inflection_m=5.0, centre_m=40.0)])
-    xs = np.linspace(-10, 10, 41)
-    sampled = SampledProfile(xs, 0.01 * np.exp(-(xs / 4) ** 2))
-    for prof in (several, sampled):
-        r = simulate(80, prof, mode="vertical")
-        assert r.indices["car_body_acc_front"] > 0
+def _gaussian_curvature(x, depth, inflection, centre):
+    """Z'' of the Gaussian trough A exp(-u^2/2), u = (x - centre)/i: A/i^2 (u^2 - 1) e^(-u^2/2)."""
+    u = (x - centre) / inflection
+    return depth / inflection ** 2 * (u * u - 1.0) * np.exp(-0.5 * u * u)
+
+
+_G1 = (0.2, 14.0, 0.0)     # depth, inflection (sigma), centre (m)
+_G2 = (0.1, 11.2, 21.0)    # overlaps _G1: the composite's sum matters
+_XS = np.arange(-84.0, 84.0 + 1e-9, 0.5)
+
+
+@pytest.mark.parametrize("name, profile, parts", [
+    ("gaussian", GaussianTrough(*_G1), [_G1]),
+    ("sampled", SampledProfile(_XS, _G1[0] * np.exp(-0.5 * ((_XS - _G1[2]) / _G1[1]) ** 2)), [_G1]),
+    ("composite", CompositeProfile([GaussianTrough(*_G1), GaussianTrough(*_G2)]), [_G1, _G2]),
+])
+def test_settlement_shapes_against_quasi_static_closed_form(name, profile, parts):
+    """Gaussian, sampled (the same Gaussian at 0.5 m, linearly interpolated) and composite
+    troughs, reference typed here: far below body bounce (20 km/h over sigma = 14 m: ~0.06 Hz)
+    the body above the front bogie follows the mean settlement under the bogie's two
+    wheelsets, acc = v^2 (Z''(x) + Z''(x - 2 d1)) / 2 with Z'' of the Gaussians in closed form
+    (long waves: the rail follows the settlement). Measured: peaks within 0.9 %, the history
+    within 1.4 % of the peak, the filtered index within 0.7 %."""
+    kmh = 20.0
+    v = kmh / 3.6
+    d1 = ModelParams().vehicle.half_wheelbase_m
+    r = simulate(kmh, profile, "none", mode="vertical")
+    x = r.position_m
+    ref = 0.5 * v ** 2 * sum(_gaussian_curvature(x, *p) + _gaussian_curvature(x - 2 * d1, *p)
+                             for p in parts)
+    acc = r.car_body_acc_front
+    peak = np.max(np.abs(ref))
+    assert acc.min() == pytest.approx(ref.min(), rel=0.015), name   # the trough (z downward)
+    assert acc.max() == pytest.approx(ref.max(), rel=0.015), name   # its convex flanks
+    assert np.max(np.abs(acc - ref)) < 0.02 * peak, name
+    assert r.indices["car_body_acc_front"] == pytest.approx(peak, rel=0.015), name
+
+
+def test_measured_irregularity_enters_unchanged(tmp_path):
+    """A measured CSV irregularity enters unchanged."""
     x = np.arange(0.0, 60.0, 0.25)
     lv = 0.002 * np.sin(2 * np.pi * x / 7.0)
     prof = IrregularityProfile(x, lv, lv, np.zeros_like(x), np.zeros_like(x))

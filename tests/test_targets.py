@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from solver.targets import (ObservationTarget, TargetError, ThresholdTarget, check_target_mode,
-                            load_target)
+from solver.targets import ObservationTarget, TargetError, ThresholdTarget, check_target_mode, load_target
 
 PUBLISHED = {"comfort": {"80": {"10": 0.034, "20": 0.057, "70": None},
                          "100": {"10": 0.029, "20": 0.044}},

@@ -1,4 +1,4 @@
-"""Settlement thresholds (solver.thresholds), result cache, surfaces, sweep CLI and figures.
+"""Settlement thresholds (solver.sweeps.thresholds), result cache, surfaces, sweep CLI, figures.
 
 The root-finding logic is checked on an analytic stand-in for the solver (fast, exact roots);
 the rest runs the full solver on tiny grids (100/110 km/h over a 20 m trough, max depth 0.1 m,
@@ -15,13 +15,28 @@ import numpy as np
 import pytest
 
 from solver.params import ModelParams
-from solver.result_cache import (ResultCache, atomic_write_json, atomic_write_npz, hash_payload,
-                                 load_json, load_npz, solver_fingerprint)
 from solver.simulate import cosine_trough, simulate
-from solver import thresholds as th
-from solver.thresholds import (DepthEvaluator, Evaluation, Limit, ThresholdTable,
-                               compute_thresholds, default_limits, derive_seeds, find_threshold,
-                               scan_depths)
+from solver.sweeps import thresholds as th
+from solver.sweeps.result_cache import (
+    ResultCache,
+    atomic_write_json,
+    atomic_write_npz,
+    hash_payload,
+    load_json,
+    load_npz,
+    solver_fingerprint,
+)
+from solver.sweeps.thresholds import (
+    DepthEvaluator,
+    Evaluation,
+    Limit,
+    ThresholdTable,
+    compute_thresholds,
+    default_limits,
+    derive_seeds,
+    find_threshold,
+    scan_depths,
+)
 
 COMFORT = default_limits()[0]
 TOL = 1e-3
@@ -176,6 +191,22 @@ def test_cache_key_covers_inputs_and_source(tmp_path):
     assert len(solver_fingerprint()) == 64
 
 
+def test_fingerprint_covers_the_whole_solver_package():
+    """The default fingerprint hashes the solver package, not only solver/sweeps/ where the cache
+    module lives: an edit of the physics must invalidate every cached result."""
+    import pathlib
+
+    import solver
+    import solver.sweeps.result_cache as rc
+
+    root = pathlib.Path(solver.__file__).resolve().parent
+    assert rc._package_dir() == root
+    names = {p.relative_to(root).as_posix() for p in rc._fingerprint_files(root)}
+    assert {"simulate.py", "excitation.py", "kernel.py", "fast.py", "sweeps/thresholds.py",
+            "sweeps/result_cache.py", "presets/published_calibrated.yaml"} <= names
+    assert solver_fingerprint() == solver_fingerprint(root)
+
+
 def test_atomic_writes_leave_no_temp_files(tmp_path, monkeypatch):
     p = tmp_path / "out" / "r.json"
     atomic_write_json(p, {"a": 1.5, "b": [1, 2]})
@@ -183,7 +214,7 @@ def test_atomic_writes_leave_no_temp_files(tmp_path, monkeypatch):
     with pytest.raises(TypeError):
         atomic_write_json(p, {"a": object()})
     assert load_json(p) == {"a": 1.5, "b": [1, 2]}
-    import solver.result_cache as rc
+    import solver.sweeps.result_cache as rc
 
     def boom(src, dst):
         raise OSError("disk full")
@@ -247,7 +278,7 @@ def test_bad_inputs_raise_value_error():
 
 # ----------------------------------------------------------------------------- surfaces
 def test_surface_roundtrip_and_figure(tmp_path):
-    from solver.surfaces import ResponseSurface, compute_surface
+    from solver.sweeps.surfaces import ResponseSurface, compute_surface
     from tunnelgym.plot_sweeps import plot_surface
 
     s = compute_surface([100], [10, 20], [0.01, 0.02], workers=1)
@@ -359,7 +390,7 @@ def test_main_cli_registration(capsys):
 def test_fast_mode_reproduces_full_thresholds(tmp_path):
     """mode='fast' (the FFT evaluator judging every depth) gives the full solver's thresholds
     within 3 % or 2 mm, and refuses a comfort index it does not compute."""
-    from solver.thresholds import compute_thresholds
+    from solver.sweeps.thresholds import compute_thresholds
 
     kw = dict(max_depth_m=0.4, tol_m=1e-3, workers=1, use_cache=False, progress=False)
     full = compute_thresholds([110], [10, 40], mode="full", **kw).summary()

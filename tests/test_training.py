@@ -112,3 +112,43 @@ def test_cli_train_and_resume(tmp_path, capsys):
     args[args.index("400")] = "600"
     assert main(args + ["--resume"]) == 0
     assert json.loads(capsys.readouterr().out)["timesteps"] == 600
+
+
+def test_diverged_weights_stop_training_by_name_and_keep_the_last_checkpoint(tmp_path, monkeypatch):
+    import torch
+
+    from agents import training
+
+    r1 = _train(tmp_path, 400)
+    ck = latest_checkpoint(r1.run_dir)
+    before = ck[0].read_bytes()
+    real_train = None
+
+    def poison(self, *a, **kw):  # an update that blows the weights up
+        real_train(self, *a, **kw)
+        with torch.no_grad():
+            next(self.policy.parameters()).fill_(float("nan"))
+
+    from sb3_contrib import MaskablePPO
+
+    real_train = MaskablePPO.train
+    monkeypatch.setattr(MaskablePPO, "train", poison)
+    with pytest.raises(training.TrainingDivergedError, match=r"holds NaN or inf after \d+ env steps"):
+        _train(tmp_path, 1200, resume=True)
+    # the newest checkpoint is still the last finite one
+    assert latest_checkpoint(r1.run_dir)[0].read_bytes() == before
+    # the distributions' argument checks are restored after the run
+    assert torch.distributions.Distribution._validate_args is True
+
+
+def test_check_finite_weights_names_the_tensor():
+    import torch
+
+    from agents.training import TrainingDivergedError, check_finite_weights
+
+    net = torch.nn.Sequential(torch.nn.Linear(2, 2))
+    check_finite_weights(net, 0)
+    with torch.no_grad():
+        net[0].bias[1] = float("inf")
+    with pytest.raises(TrainingDivergedError, match="'0.bias'"):
+        check_finite_weights(net, 7)

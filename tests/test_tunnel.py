@@ -1,4 +1,5 @@
-"""Tests of solver.tunnel: the tunnel section and its soil foundation derived by 2D FE."""
+"""Tests of solver.tunnel (FE library solver.fe2d, mesher solver.tunnel_mesh): the tunnel section
+and its soil foundation derived by 2D FE."""
 
 from __future__ import annotations
 
@@ -14,13 +15,17 @@ from solver.tunnel import (
     SoilSupport,
     TunnelSection,
     _soil_support_cached,
-    annulus_inclusion_stiffness_exact,
-    annulus_inclusion_stiffness_fe,
-    equivalent_soil_layer,
     soil_support,
+)
+
+# tests/ is on sys.path (pytest prepends the test modules' directory)
+from analytical.tunnel_support import (
+    annulus_inclusion_stiffness_exact,
+    equivalent_soil_layer,
     vesic_foundation_modulus,
     vesic_support_estimate,
 )
+from reference.fe_annulus import annulus_inclusion_stiffness_fe
 
 
 def _scaled(layers, factor_E=1.0):

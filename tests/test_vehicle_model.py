@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from solver.exceptions import SolverDivergenceError, StabilityLimitError
+from solver.excitation import build_excitation, run_geometry
 from solver.model import build_model, stable_dt_limit
 from solver.params import ModelParams, VehicleParams
-from solver.simulate import build_excitation, cosine_trough, run, run_geometry, simulate
+from solver.simulate import cosine_trough, run, simulate
 from solver.vehicle import DOF_PER_CAR, assemble_vehicle, dof_names, vertical_frequencies_fixed_wheels
 
 # Reference set of spec section 3 (high-speed power car, per side / per axle box). The

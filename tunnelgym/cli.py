@@ -22,7 +22,8 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from .cli_types import nonneg_int
+from .cli_types import add_params_argument, load_params_arg, nonneg_int
+from .json_output import json_safe as _json_safe
 
 PROG = "tunnelgym"
 
@@ -44,11 +45,8 @@ def _warn(message: str) -> None:
 
 
 # ----------------------------------------------------------------------------- shared helpers
-def _load_params(path: str | None):
-    """ModelParams from a YAML file, or the defaults if path is None."""
-    from solver.params import ModelParams, load_params
-
-    return ModelParams() if path is None else load_params(path)
+#: ModelParams of a --params value (defaults, YAML file or preset name): the shared resolver
+_load_params = load_params_arg
 
 
 def _finite_float(text: str) -> float:
@@ -62,19 +60,11 @@ def _finite_float(text: str) -> float:
     return v
 
 
-def _json_safe(obj: Any) -> Any:
-    """Replace non-finite floats by None (strict JSON), recursively."""
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 # ----------------------------------------------------------------------------- simulate
-# (summary key, label, display unit, scale from SI to the display unit)
+# (summary key, label, display unit, scale from SI to the display unit); the keys are
+# solver.indices.INDEX_NAMES, in that order
 _TABLE_ROWS: tuple[tuple[str, str, str, float], ...] = (
     ("car_body_acc_front", "Car-body vertical acc. above front bogie", "m/s^2", 1.0),
     ("car_body_acc_centre", "Car-body vertical acc. at centre", "m/s^2", 1.0),
@@ -92,8 +82,7 @@ _TABLE_ROWS: tuple[tuple[str, str, str, float], ...] = (
 
 
 def _limits() -> dict[str, float]:
-    from solver.indices import (CAR_BODY_ACC_LIMIT_M_S2, DERAILMENT_COEFFICIENT_LIMIT,
-                                WHEEL_UNLOADING_LIMIT)
+    from solver.indices import CAR_BODY_ACC_LIMIT_M_S2, DERAILMENT_COEFFICIENT_LIMIT, WHEEL_UNLOADING_LIMIT
 
     return {
         "car_body_acc_front": CAR_BODY_ACC_LIMIT_M_S2,
@@ -111,8 +100,8 @@ def _add_simulate_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mode", choices=MODE_CHOICES, default="full",
                    help="full: vertical + lateral, flexible track-tunnel; vertical: vertical "
                         "plane only; rigid: rigid track with Hertz contact (default: full)")
-    g.add_argument("--params", metavar="FILE",
-                   help="YAML parameter file (write one with `tunnelgym params --write FILE`)")
+    add_params_argument(g, "model parameters (`tunnelgym params --write FILE` writes a file to "
+                           "edit)")
     s = p.add_argument_group("settlement (full-wave cosine trough)")
     s.add_argument("--wavelength", type=_finite_float, required=True, metavar="M",
                    help="trough wavelength s (m)")
@@ -136,9 +125,19 @@ def _add_simulate_args(p: argparse.ArgumentParser) -> None:
                    help="save a figure of the histories (.png, .pdf or .svg)")
 
 
+def _contact_loss_text(summary: dict[str, Any]) -> str:
+    """Where and when contact was first lost, from a run summary with contact_lost True."""
+    from solver.indices import CONTACT_LOSS_LOAD_N
+
+    return (f"first at t = {summary['contact_lost_time_s']:.4g} s, x = "
+            f"{summary['contact_lost_position_m']:.4g} m (wheelset {summary['contact_lost_wheelset']}, "
+            f"{summary['contact_lost_side']} wheel; low-passed wheel load below "
+            f"{CONTACT_LOSS_LOAD_N / 1e3:g} kN)")
+
+
 def _format_table(summary: dict[str, Any], header: list[tuple[str, str]],
                   contact_lost: bool) -> str:
-    from solver.indices import CAR_BODY_FILTER_HZ, WHEEL_FORCE_FILTER_HZ
+    from solver.indices import CAR_BODY_FILTER_HZ, UNDEFINED_WHEN_CONTACT_LOST, WHEEL_FORCE_FILTER_HZ
 
     limits = _limits()
     raw = summary.get("raw", {})
@@ -154,14 +153,17 @@ def _format_table(summary: dict[str, Any], header: list[tuple[str, str]],
         if key not in summary:
             continue
         v = summary[key]
+        undefined = contact_lost and key in UNDEFINED_WHEN_CONTACT_LOST
         lim = limits.get(key)
         status = ""
         if lim is not None:
-            bad = not math.isfinite(v) or v > lim
+            # an undefined index where contact is lost: running safety is not met
+            bad = v is None or not math.isfinite(v) or v > lim
             n_exceeded += bad
             status = "EXCEEDED" if bad else "ok"
-        rows.append((label, num(v, scale), num(raw.get(key), scale) if key in raw else "",
-                     unit, "" if lim is None else f"{lim:g}", status))
+        peak = "undefined (contact lost)" if undefined else num(v, scale)
+        raw_peak = ("undefined" if undefined else num(raw.get(key), scale)) if key in raw else ""
+        rows.append((label, peak, raw_peak, unit, "" if lim is None else f"{lim:g}", status))
     widths = [max(len(r[c]) for r in rows) for c in range(len(rows[0]))]
     right = {1, 2, 4}
 
@@ -185,7 +187,8 @@ def _format_table(summary: dict[str, Any], header: list[tuple[str, str]],
     else:
         lines.append("All limits met.")
     if contact_lost:
-        lines.append("WARNING: a wheel lost contact (wheel load below 1 kN) during the run.")
+        lines.append(f"WARNING: a wheel lost contact, {_contact_loss_text(summary)}: the "
+                     "unloading is 1 and Q/P undefined; running safety is not met.")
     return "\n".join(lines)
 
 
@@ -225,16 +228,19 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             if x_irr[0] > x_run[0] + 1e-9 or x_irr[-1] < x_run[-1] - 1e-9:
                 _warn(f"the irregularity CSV covers x = {x_irr[0]:g} .. {x_irr[-1]:g} m but the "
                       f"run needs {x_run[0]:g} .. {x_run[-1]:g} m: zero irregularity outside")
+            # the profile is tapered in over simulation.taper_m: nonzero at the start only with
+            # taper_m = 0
             exc = result.excitation
             start = max(abs(exc.vertical_left_m[0] - exc.rail_settlement_m[0]),
                         abs(exc.vertical_right_m[0] - exc.rail_settlement_m[0]),
                         abs(exc.lateral_left_m[0]), abs(exc.lateral_right_m[0]))
             if start > 1e-5:
                 _warn(f"the measured irregularity is {start * 1e3:.3g} mm at the start of the run "
-                      f"(x = {x_run[0]:g} m) and is applied without a taper: expect a start-up "
-                      "transient in the indices (taper the profile to zero over the first ~10 m)")
+                      f"(x = {x_run[0]:g} m) and is applied without a taper "
+                      "(simulation.taper_m = 0): expect a start-up transient in the indices "
+                      "(set taper_m > 0, or taper the profile to zero over the first ~10 m)")
         if result.contact_lost:
-            _warn("a wheel lost contact (wheel load below 1 kN) during the run")
+            _warn(f"a wheel lost contact during the run, {_contact_loss_text(result.summary())}")
         if args.plot is not None:
             from .plotting import plot_simulation
 
@@ -265,6 +271,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                       f"(front wheelset x = {result.position_m[0]:g} .. "
                       f"{result.position_m[-1]:.4g} m)"),
         ("Wall time", f"{result.wall_time_s:.2f} s"),
+        ("Contact", f"LOST, {_contact_loss_text(summary)}" if result.contact_lost
+         else "kept throughout"),
     ]
     print(_format_table(summary, header, result.contact_lost))
     if args.plot is not None:
@@ -276,17 +284,40 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _add_params_args(p: argparse.ArgumentParser) -> None:
     ex = p.add_mutually_exclusive_group(required=True)
     ex.add_argument("--write", metavar="FILE",
-                    help="write the parameter set (defaults, or --params FILE) to a YAML file "
+                    help="write the parameter set (defaults, or --params) to a YAML file "
                          "to edit")
     ex.add_argument("--show", action="store_true", help="print the parameter set as YAML")
-    p.add_argument("--params", metavar="FILE",
-                   help="start from this YAML file instead of the defaults (validated)")
+    ex.add_argument("--list-presets", action="store_true",
+                    help="list the parameter presets shipped with the package (name, "
+                         "description, file): each name is accepted by every --params")
+    add_params_argument(p, "the parameter set to write or show (validated)")
+
+
+def _list_presets() -> int:
+    import textwrap
+
+    from solver.presets import list_presets
+
+    sys.stdout.write("Parameter presets (pass the name as --params NAME to simulate, thresholds, "
+                     "surface, params, calibrate, sensitivity):\n")
+    for name, description, path in list_presets():
+        sys.stdout.write(f"\n{name}\n")
+        sys.stdout.write(textwrap.fill(description, width=96, initial_indent="    ",
+                                       subsequent_indent="    ") + "\n")
+        sys.stdout.write(f"    file: {path}\n")
+    return EXIT_OK
 
 
 def _cmd_params(args: argparse.Namespace) -> int:
     import yaml
+
     from solver.params import params_to_dict, save_params
 
+    if args.list_presets:
+        if args.params is not None:
+            raise CLIError(f"--list-presets takes no --params (got --params {args.params!r}): "
+                           "use --show --params NAME to print a preset")
+        return _list_presets()
     params = _load_params(args.params)
     if args.write is not None:
         if os.path.isdir(args.write):
@@ -305,13 +336,13 @@ def _cmd_params(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- registry
 from . import cli_agents as _agents  # noqa: E402  (light module: heavy imports are lazy)
-from . import cli_whatif as _whatif  # noqa: E402  (light module: agents imported when run)
+from . import cli_bench as _bench  # noqa: E402
+from . import cli_calibrate as _calibrate  # noqa: E402  (solver/SALib imported when run)
+from . import cli_curves as _curves  # noqa: E402
+from . import cli_optimise as _optimise  # noqa: E402
 from . import cli_sweeps as _sweeps  # noqa: E402
 from . import cli_train as _train  # noqa: E402
-from . import cli_bench as _bench  # noqa: E402
-from . import cli_optimise as _optimise  # noqa: E402
-from . import cli_curves as _curves  # noqa: E402
-from . import cli_calibrate as _calibrate  # noqa: E402  (solver/SALib imported when run)
+from . import cli_whatif as _whatif  # noqa: E402  (light module: agents imported when run)
 
 
 @dataclass(frozen=True)
@@ -332,10 +363,11 @@ COMMANDS: dict[str, Command] = {
                     "irregularity and print the ride-comfort and running-safety indices "
                     "(peaks after a 20 Hz low-pass) with their limits."),
     "params": Command(
-        help="write or show the model parameter set (YAML)",
+        help="write or show the model parameter set (YAML), list the presets",
         add_arguments=_add_params_args, run=_cmd_params,
         description="Write the default parameter set to a YAML file (to edit and pass with "
-                    "--params), or print a parameter set."),
+                    "--params), print a parameter set, or list the shipped parameter presets "
+                    "(--list-presets; a preset's name is accepted by every --params)."),
     "thresholds": Command(
         help=_sweeps.THRESHOLDS_HELP, add_arguments=_sweeps.add_thresholds_arguments,
         run=_sweeps.run_thresholds, description=_sweeps.THRESHOLDS_DESCRIPTION),

@@ -15,8 +15,9 @@ from .cli_types import nonneg_int, pos_int
 
 EVALUATE_HELP = "evaluate a maintenance policy over many episodes (mean cost with a 95 %% CI)"
 EVALUATE_DESCRIPTION = (
-    "Run a maintenance policy (heuristic, tuned heuristic or saved learnt policy) on a tunnelgym environment for N episodes with reset "
-    "seeds S, S+1, ..., S+N-1 (the same seeds for every policy, so differences are paired) and "
+    "Run a maintenance policy (heuristic, tuned heuristic or saved learnt policy) on a tunnelgym "
+    "environment for N episodes with reset seeds S, S+1, ..., S+N-1 (the same seeds for every "
+    "policy, so differences are paired) and "
     "print the mean total cost (reward unit of the scenario, million CNY by default) with its "
     "standard error and 95 % bootstrap confidence interval, comfort exceedances and safety "
     "incidents per episode, restricted section-months and works. With --against, also the mean "
@@ -80,7 +81,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
         kw["max_episode_steps"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
-    from solver.parallel import make_executor
+    from solver.sweeps.parallel import make_executor
 
     workers = args.workers if args.workers is not None else (None if args.episodes >= 20 else 1)
     with make_executor(workers=workers, dask_address=args.dask) as ex:

@@ -39,8 +39,9 @@ def run_bench(args: argparse.Namespace) -> int:
     import gymnasium as gym
 
     import tunnelgym  # noqa: F401
-    from agents.bench import markdown_table, run_bench as bench, write_bench
-    from solver.parallel import make_executor
+    from agents.bench import markdown_table, write_bench
+    from agents.bench import run_bench as bench
+    from solver.sweeps.parallel import make_executor
 
     if args.env not in gym.registry:
         ids = sorted(i for i in gym.registry if i.startswith("tunnelgym/"))

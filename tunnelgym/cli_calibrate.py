@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .cli_types import nonneg_int, pos_int
+from .cli_types import add_params_argument, load_params_arg, nonneg_int, pos_int
 
 __all__ = ["CALIBRATE_HELP", "CALIBRATE_DESCRIPTION", "add_calibrate_arguments", "run_calibrate",
            "SENSITIVITY_HELP", "SENSITIVITY_DESCRIPTION", "add_sensitivity_arguments",
@@ -50,21 +50,8 @@ def _warn(msg: str) -> None:
     print(f"tunnelgym: warning: {msg}", file=sys.stderr)
 
 
-def load_params_or_preset(value: str | None):
-    """ModelParams from a YAML file, a shipped preset name (:mod:`solver.presets`), or the
-    defaults (None)."""
-    from solver.params import ModelParams, load_params
-
-    if value is None:
-        return ModelParams()
-    from solver.presets import PRESETS, load_preset
-
-    if value in PRESETS and not os.path.exists(value):
-        return load_preset(value)
-    if not os.path.isfile(value):
-        raise ValueError(f"--params {value!r}: no such file, and not a parameter preset "
-                         f"({', '.join(sorted(PRESETS))})")
-    return load_params(value)
+#: the shared ``--params`` resolver (:func:`tunnelgym.cli_types.load_params_arg`), by its old name
+load_params_or_preset = load_params_arg
 
 
 def _names(text: str, option: str) -> list[str]:
@@ -124,9 +111,7 @@ def add_calibrate_arguments(p: argparse.ArgumentParser) -> None:
                         "below it; default: the file's max_depth_m, else the deepest depth the "
                         "table reports)")
     m = p.add_argument_group("model")
-    m.add_argument("--params", metavar="FILE",
-                   help="start from this parameter file (or preset name, e.g. "
-                        "published_calibrated) instead of the defaults")
+    add_params_argument(m, "start from this parameter set")
     m.add_argument("--mode", choices=("fast", "full"), default="fast",
                    help="model in the fitting loop: fast (default; the linearised FFT "
                         "evaluator) or full (the time-domain solver: slow)")
@@ -190,7 +175,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         from .plotting import check_plot_path
 
         check_plot_path(args.plot)
-    params = load_params_or_preset(args.params)
+    params = load_params_arg(args.params)
     target = load_target(args.target, max_depth_m=args.max_depth)
     check_target_mode(target, args.mode)
     prepare_fit(params, fit, bounds)  # names, values and bounds checked before any run
@@ -379,8 +364,7 @@ def add_sensitivity_arguments(p: argparse.ArgumentParser) -> None:
     v.add_argument("--vary", action="extend", nargs="+", required=True, metavar="NAME=LO:HI",
                    help="parameter and uniform range, e.g. vehicle.secondary_kz_N_m=2e5:6e5 "
                         "(repeat or list several)")
-    v.add_argument("--params", metavar="FILE",
-                   help="base parameter file (or preset name); the varied values replace its own")
+    add_params_argument(v, "base parameter set; the varied values replace its own")
     v.add_argument("--mode", choices=("fast", "full"), default="fast",
                    help="fast (default) or full solver")
     s = p.add_argument_group("method")
@@ -402,9 +386,9 @@ def add_sensitivity_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_sensitivity(args: argparse.Namespace) -> int:
     """Run ``tunnelgym sensitivity``; returns the exit code (ValueError on bad input)."""
-    from solver.parallel import warm_worker
-    from solver.sensitivity import (DEFAULT_SAMPLES, ThresholdModel, parse_variables,
-                                    run_sensitivity as run, sample_count)
+    from solver.sensitivity import DEFAULT_SAMPLES, ThresholdModel, parse_variables, sample_count
+    from solver.sensitivity import run_sensitivity as run
+    from solver.sweeps.parallel import warm_worker
 
     from .cli_sweeps import parse_list
 
@@ -418,7 +402,7 @@ def run_sensitivity(args: argparse.Namespace) -> int:
         from .plotting import check_plot_path
 
         check_plot_path(args.plot)
-    params = load_params_or_preset(args.params)
+    params = load_params_arg(args.params)
     variables = parse_variables(args.vary, params)
     model = ThresholdModel([v for _, v in speeds], [v for _, v in waves],
                            [v.name for v in variables], outputs, args.depth, params, args.mode,

@@ -16,7 +16,8 @@ def add_curves_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories written by tunnelgym train")
     p.add_argument("--out", required=True, metavar="PNG", help="figure file")
     p.add_argument("--reference", action="append", default=[], metavar="NAME_OR_PATH",
-                   help="a policy drawn as a line at its mean cost on the runs' evaluation seeds (repeatable)")
+                   help="a policy drawn as a line at its mean cost on the runs' evaluation seeds "
+                        "(repeatable; default: none)")
     p.add_argument("--title", default=None, help="figure title")
 
 

@@ -39,7 +39,7 @@ def add_optimise_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_optimise(args: argparse.Namespace) -> int:
     from agents.optimise import optimise_heuristic
-    from solver.parallel import make_executor
+    from solver.sweeps.parallel import make_executor
 
     kw: dict[str, Any] = {}
     if args.horizon_months is not None:

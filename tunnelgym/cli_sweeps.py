@@ -26,7 +26,7 @@ import math
 import sys
 from typing import Any
 
-from .cli_types import nonneg_int, pos_int
+from .cli_types import add_params_argument, load_params_arg, nonneg_int, pos_int
 
 __all__ = ["add_thresholds_parser", "add_thresholds_arguments", "run_thresholds",
            "add_surface_parser", "add_surface_arguments", "run_surface", "parse_list"]
@@ -102,7 +102,7 @@ def add_thresholds_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--mode", choices=THRESHOLD_MODE_CHOICES, default="full",
                    help="solver mode (default full; 'fast': the FFT evaluator of the linearised "
                         "model judges every depth, ~10x faster, for a quick table)")
-    m.add_argument("--params", metavar="FILE", help="YAML parameter file")
+    add_params_argument(m)
     m.add_argument("--irregularity", choices=IRREGULARITY_CHOICES, default="none",
                    help="random track irregularity superposed on the settlement (default none)")
     m.add_argument("--seeds", type=pos_int, default=1, metavar="N",
@@ -142,15 +142,9 @@ def _common_checks(args: argparse.Namespace) -> None:
         _warn("--workers is ignored with --dask (the cluster sets the workers)")
 
 
-def _load_params(path: str | None):
-    from solver.params import ModelParams, load_params
-
-    return ModelParams() if path is None else load_params(path)
-
-
 def run_thresholds(args: argparse.Namespace) -> int:
     """Run ``tunnelgym thresholds``; returns the exit code (ValueError on bad input)."""
-    from solver.thresholds import compute_thresholds
+    from solver.sweeps.thresholds import compute_thresholds
 
     speeds = parse_list("--speeds", args.speeds)
     waves = parse_list("--wavelengths", args.wavelengths)
@@ -163,7 +157,7 @@ def run_thresholds(args: argparse.Namespace) -> int:
         from .plotting import check_plot_path
 
         check_plot_path(args.plot)
-    params = _load_params(args.params)
+    params = load_params_arg(args.params)
     redirect = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
     with redirect:
         table = compute_thresholds(
@@ -209,7 +203,7 @@ def add_surface_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated trough depths (m), e.g. 0.01,0.02,0.05,0.1")
     m = p.add_argument_group("model")
     m.add_argument("--mode", choices=MODE_CHOICES, default="full", help="solver mode (default full)")
-    m.add_argument("--params", metavar="FILE", help="YAML parameter file")
+    add_params_argument(m)
     m.add_argument("--irregularity", choices=IRREGULARITY_CHOICES, default="none",
                    help="random track irregularity (default none)")
     m.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
@@ -238,7 +232,7 @@ def run_surface(args: argparse.Namespace) -> int:
     """Run ``tunnelgym surface``; returns the exit code (ValueError on bad input)."""
     from pathlib import Path
 
-    from solver.surfaces import SURFACE_INDICES, compute_surface
+    from solver.sweeps.surfaces import SURFACE_INDICES, compute_surface
 
     speeds = parse_list("--speeds", args.speeds)
     waves = parse_list("--wavelengths", args.wavelengths)
@@ -257,7 +251,7 @@ def run_surface(args: argparse.Namespace) -> int:
         check_plot_path(args.plot)
     if args.out is None and args.plot is None and not args.json:
         _warn("no --out, --plot or --json: only a summary is printed")
-    params = _load_params(args.params)
+    params = load_params_arg(args.params)
     redirect = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
     with redirect:
         surf = compute_surface([v for _, v in speeds], [v for _, v in waves],

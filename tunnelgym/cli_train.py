@@ -11,6 +11,7 @@ import json
 import sys
 
 from .cli_types import nonneg_int, pos_int
+from .json_output import json_safe
 
 TRAIN_HELP = "train a PPO or MaskablePPO maintenance policy (checkpoints, --resume, tensorboard)"
 TRAIN_DESCRIPTION = (
@@ -47,6 +48,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
                    help="demonstration episodes for --pretrain, reset seeds from 200000 (default: %(default)s)")
     p.add_argument("--pretrain-epochs", type=pos_int, default=20, metavar="N",
                    help="passes over the demonstrations (default: %(default)s)")
+    p.add_argument("--pretrain-dagger", type=nonneg_int, default=0, metavar="ROUNDS",
+                   help="DAgger rounds after cloning: the clone plays --pretrain-episodes episodes, the "
+                        "--pretrain policy labels them, the clone is refitted (default: %(default)s)")
     p.add_argument("--eval-freq", type=nonneg_int, default=20_000, metavar="N",
                    help="evaluate every N steps, 0: only at the end (default: %(default)s)")
     p.add_argument("--eval-episodes", type=pos_int, default=10, metavar="N",
@@ -65,7 +69,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from agents.training import train
+    from agents.training import TrainingDivergedError, train
 
     kw = {}
     if args.horizon_months is not None:
@@ -80,20 +84,21 @@ def run_train(args: argparse.Namespace) -> int:
                   checkpoint_freq=args.checkpoint_freq, vec=args.vec, progress=not args.no_progress,
                   tensorboard=not args.no_tensorboard, torch_threads=args.torch_threads,
                   pretrain=args.pretrain, pretrain_episodes=args.pretrain_episodes,
-                  pretrain_epochs=args.pretrain_epochs)
+                  pretrain_epochs=args.pretrain_epochs, pretrain_dagger=args.pretrain_dagger)
     except KeyboardInterrupt:
         print(f"tunnelgym: checkpoint written to {args.out}/checkpoints; continue with the same command "
               f"and --resume", file=sys.stderr)
         raise
+    except TrainingDivergedError as exc:
+        print(f"tunnelgym: error: {exc}", file=sys.stderr)
+        return 3  # the CLI's exit code of a numerical blow-up (tunnelgym.cli.EXIT_DIVERGED)
     last = r.learning_curve[-1] if r.learning_curve else {}
     out = {"run_dir": str(r.run_dir), "policy": str(r.policy_path),
            "best": str(r.best_path) if r.best_path else None, "timesteps": r.timesteps,
            "wall_time_s": r.wall_time_s, "env_steps_per_s": r.env_steps_per_s,
            "eval_mean_cost": last.get("mean_cost")}
     if args.json:
-        from .cli import _json_safe
-
-        print(json.dumps(_json_safe(out)))
+        print(json.dumps(json_safe(out)))
         return 0
     w = max(len(k) for k in out)
     for k, v in out.items():

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from solver.params import ModelParams
 
 
 def nonneg_int(text: str) -> int:
@@ -22,3 +26,28 @@ def pos_int(text: str) -> int:
     if v < 1:
         raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be >= 1")
     return v
+
+
+# ----------------------------------------------------------------------------- --params
+#: metavar of every ``--params`` option: a YAML file or a shipped preset's name
+PARAMS_METAVAR = "FILE|PRESET"
+_PARAMS_SUFFIX = ("a YAML parameter file or the name of a shipped preset, e.g. "
+                  "published_calibrated (`tunnelgym params --list-presets`; a file wins over a "
+                  "preset of the same name)")
+
+
+def add_params_argument(group, what: str = "model parameters") -> None:
+    """Add the ``--params FILE|PRESET`` option to ``group`` (a parser or an argument group);
+    ``what`` says what the parameters are for (the help text). Resolve it with
+    :func:`load_params_arg`."""
+    group.add_argument("--params", metavar=PARAMS_METAVAR, default=None,
+                       help=f"{what}: {_PARAMS_SUFFIX}; default: the solver defaults")
+
+
+def load_params_arg(value: str | None, option: str = "--params") -> ModelParams:
+    """The :class:`~solver.params.ModelParams` of a ``--params`` value: the defaults for ``None``,
+    else a YAML file or a shipped preset's name (:func:`solver.params.load_params`, a file wins).
+    Neither: ``ValueError`` naming the option and the value and listing the presets (exit 2)."""
+    from solver.params import ModelParams, load_params
+
+    return ModelParams() if value is None else load_params(value, what=option)

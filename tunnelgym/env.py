@@ -3,20 +3,23 @@ tunnel sections, the vehicle-track solver judges ride comfort and safety after e
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from solver import indices as ix
 from solver.config import jit
-from solver.rail_operator import _polyphase_apply
+from solver.rail_operator import RailDeformationOperator, _polyphase_apply
 
 from .costs import DelayTable, _zone_delay_sum, comfort_cost_of_count
 from .scenario import Scenario, load_scenario
 from .settlement_process import SettlementProcess
 from .works import GroutCampaign, cells_touched_fast, draw_campaign, grout_section, shim_section
+
+if TYPE_CHECKING:
+    from solver.fast import FastEvaluator, LineEvaluator
+    from solver.full_evaluator import FullEvaluator
 
 WORKS_NONE, WORKS_SHIM, WORKS_GROUT = 0, 1, 2
 WORKS_NAMES = ("none", "shim", "grout")
@@ -127,7 +130,7 @@ class TunnelMaintenanceEnv(gym.Env):
 
     ## Version History
     * v0: initial version.
-    """
+    """  # noqa: E501 (rows of the markdown table above cannot wrap)
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
 
@@ -229,7 +232,7 @@ class TunnelMaintenanceEnv(gym.Env):
 
     # ------------------------------------------------------------------ solver parts
     @property
-    def rail_operator(self):
+    def rail_operator(self) -> RailDeformationOperator:
         """The precomputed settlement -> rail map of this line's grid (built once per process)."""
         if self._rail_op is None:
             from solver.rail_operator import RailDeformationOperator
@@ -239,7 +242,7 @@ class TunnelMaintenanceEnv(gym.Env):
         return self._rail_op
 
     @property
-    def evaluator(self):
+    def evaluator(self) -> FastEvaluator | FullEvaluator:
         """The fast evaluator (cached per process and parameter set) or the full solver."""
         if self._evaluator is None:
             if self.evaluator_name == "fast":
@@ -250,7 +253,7 @@ class TunnelMaintenanceEnv(gym.Env):
                 import contextlib
 
                 from solver.full_evaluator import FullEvaluator
-                from solver.parallel import make_executor
+                from solver.sweeps.parallel import make_executor
 
                 self._executor_stack = contextlib.ExitStack()
                 ex = self._executor_stack.enter_context(make_executor(self.workers))
@@ -258,7 +261,7 @@ class TunnelMaintenanceEnv(gym.Env):
         return self._evaluator
 
     @property
-    def line_evaluator(self):
+    def line_evaluator(self) -> LineEvaluator:
         """The fast evaluator on this line's windows (:class:`solver.fast.LineEvaluator`), the
         episode's irregularity set as the windows' fixed part (rebuilt lazily per process)."""
         if self._line_eval is None:
@@ -273,7 +276,8 @@ class TunnelMaintenanceEnv(gym.Env):
         return self._line_eval
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None
+              ) -> tuple[np.ndarray | dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
         if options:
             raise ValueError(f"options={options!r} is invalid: this environment takes no reset options")
@@ -309,7 +313,7 @@ class TunnelMaintenanceEnv(gym.Env):
                           overridden=[], incidents=[], delay_s=0.0)
         return self._observation(), info
 
-    def step(self, action):
+    def step(self, action) -> tuple[np.ndarray | dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if not self._state_ready:
             raise RuntimeError("step() called before reset(): call env.reset(seed=...) first")
         sc, n, L = self.scenario, self.n_sections, self.n_levels
@@ -379,7 +383,7 @@ class TunnelMaintenanceEnv(gym.Env):
             raise RuntimeError("action_masks() called before reset()")
         return self._mask.copy()
 
-    def render(self):
+    def render(self) -> np.ndarray | str | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'ansi'")
             return None
@@ -625,8 +629,10 @@ class TunnelMaintenanceEnv(gym.Env):
         sc = self.scenario
         idx = self._indices
         sf = sc.safety
-        since = np.minimum(self.months_since_grouting, SINCE_GROUTING_SCALE_MONTHS) / SINCE_GROUTING_SCALE_MONTHS
-        reserve = self._shim_reserve() / sc.works.shim_reserve_m if sc.works.shim_reserve_m > 0 else np.zeros(self.n_sections)
+        since = (np.minimum(self.months_since_grouting, SINCE_GROUTING_SCALE_MONTHS)
+                 / SINCE_GROUTING_SCALE_MONTHS)
+        reserve = (self._shim_reserve() / sc.works.shim_reserve_m if sc.works.shim_reserve_m > 0
+                   else np.zeros(self.n_sections))
         return {
             "depth": self.measured_depth_m / FEATURE_SCALE["depth"],
             "chord_offset": self.measured_chord_m / FEATURE_SCALE["chord_offset"],

@@ -43,8 +43,7 @@ INDEX_LABELS = {
 
 
 def _limit_of(index: str) -> float | None:
-    from solver.indices import (CAR_BODY_ACC_LIMIT_M_S2, DERAILMENT_COEFFICIENT_LIMIT,
-                                WHEEL_UNLOADING_LIMIT)
+    from solver.indices import CAR_BODY_ACC_LIMIT_M_S2, DERAILMENT_COEFFICIENT_LIMIT, WHEEL_UNLOADING_LIMIT
 
     if index.startswith("car_body_acc_"):
         return CAR_BODY_ACC_LIMIT_M_S2
@@ -75,7 +74,7 @@ def plot_threshold_table(table: Any, path: str | os.PathLike,
                          unit: str = "mm") -> Path:
     """Comfort and safety threshold depth vs wavelength, one line per speed (see module doc).
 
-    ``table``: a :class:`solver.thresholds.ThresholdTable`. ``unit``: ``"mm"`` or ``"m"``.
+    ``table``: a :class:`solver.sweeps.thresholds.ThresholdTable`. ``unit``: ``"mm"`` or ``"m"``.
     """
     check_plot_path(path)
     scale = {"mm": 1e3, "m": 1.0}.get(unit)

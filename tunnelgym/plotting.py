@@ -16,6 +16,7 @@ global backend switch), so importing this module is cheap and safe on headless m
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -91,8 +92,13 @@ def _describe(result: Any, trough: Any) -> str:
                              ("car_body_acc_centre", "VAC", " m/s\u00b2"),
                              ("wheel_unloading", "dP/P0", ""),
                              ("derailment_coefficient", "Q/P", "")):
-        if key in ind:
-            peaks.append(f"{label} {ind[key]:.3g}{unit}")
+        if key not in ind:
+            continue
+        value = ind[key]
+        if value is None or not math.isfinite(value):
+            peaks.append(f"{label} undefined (contact lost)")
+        else:
+            peaks.append(f"{label} {value:.3g}{unit}")
     text = ", ".join(parts)
     if peaks:
         text += "\npeaks (20 Hz low-pass): " + ", ".join(peaks)
@@ -110,9 +116,15 @@ def plot_simulation(result: Any, path: str | os.PathLike, trough: Any = None) ->
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from solver.indices import (CAR_BODY_ACC_LIMIT_M_S2, CAR_BODY_FILTER_HZ,
-                                DEFAULT_MIN_LOAD_N, DERAILMENT_COEFFICIENT_LIMIT,
-                                WHEEL_FORCE_FILTER_HZ, WHEEL_UNLOADING_LIMIT, lowpass)
+    from solver.indices import (
+        CAR_BODY_ACC_LIMIT_M_S2,
+        CAR_BODY_FILTER_HZ,
+        DEFAULT_MIN_LOAD_N,
+        DERAILMENT_COEFFICIENT_LIMIT,
+        WHEEL_FORCE_FILTER_HZ,
+        WHEEL_UNLOADING_LIMIT,
+        lowpass,
+    )
 
     p, fmt = check_plot_path(path)
 

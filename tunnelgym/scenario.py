@@ -22,9 +22,12 @@ from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
+
+if TYPE_CHECKING:
+    from solver.params import ModelParams
 
 PRESETS = ("default", "published", "soft_clay", "stable")
 
@@ -200,7 +203,7 @@ class Scenario:
         out["speeds"]["levels_kmh"] = list(self.speeds.levels_kmh)
         return out
 
-    def model_params(self):
+    def model_params(self) -> ModelParams:
         """The solver's :class:`~solver.params.ModelParams` of this scenario (``model`` section)."""
         return _model_params(yaml.safe_dump(self.model, sort_keys=True))
 

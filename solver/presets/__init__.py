@@ -8,6 +8,10 @@ to the published comfort thresholds (Niu et al. 2024, Table 3, rows 80 and 100 k
 command, the estimates and the fit. Used by the environment's ``published`` scenario
 (``model: {preset: published_calibrated}``). The defaults themselves are unchanged.
 
+A preset name is accepted wherever a parameter file is: :func:`solver.params.load_params`
+(``load_params("published_calibrated")``) and every ``--params`` option of the CLI (a file of
+that name, if one exists, wins). ``tunnelgym params --list-presets`` lists them.
+
 >>> from solver.presets import load_preset
 >>> load_preset("published_calibrated").vehicle.secondary_kz_N_m  # doctest: +SKIP
 """
@@ -17,14 +21,26 @@ from __future__ import annotations
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
-__all__ = ["PRESETS", "preset_path", "preset_dict", "load_preset"]
+if TYPE_CHECKING:
+    from ..params import ModelParams
+
+__all__ = ["PRESETS", "PRESET_DESCRIPTIONS", "preset_path", "preset_dict", "load_preset",
+           "list_presets"]
 
 #: name -> file name of every shipped parameter preset
 PRESETS = {"published_calibrated": "published_calibrated.yaml"}
+
+#: name -> one-line description of every shipped parameter preset (same keys as PRESETS)
+PRESET_DESCRIPTIONS = {
+    "published_calibrated": "the defaults with the car's secondary vertical suspension "
+                            "(vehicle.secondary_kz_N_m, vehicle.secondary_cz_Ns_m) fitted to "
+                            "the published comfort thresholds (Niu et al. 2024, Table 3, 80 and "
+                            "100 km/h); used by the `published` scenario",
+}
 
 
 def _check(name: str) -> str:
@@ -53,8 +69,13 @@ def preset_dict(name: str) -> dict[str, Any]:
     return data
 
 
-def load_preset(name: str):
+def load_preset(name: str) -> ModelParams:
     """The preset as :class:`~solver.params.ModelParams` (validated)."""
     from ..params import params_from_dict
 
     return params_from_dict(preset_dict(name), source=f"parameter preset {name!r}")
+
+
+def list_presets() -> list[tuple[str, str, Path]]:
+    """``(name, description, file path)`` of every shipped preset, sorted by name."""
+    return [(name, PRESET_DESCRIPTIONS[name], preset_path(name)) for name in sorted(PRESETS)]

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.simulate import Excitation, cosine_trough
+from solver.excitation import Excitation
+from solver.simulate import cosine_trough
 
 #: speed (m/s) and distance (m) of the run over :func:`contact_loss_and_saturation_excitation`
 #: (900 steps of 1e-4 s)

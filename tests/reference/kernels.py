@@ -9,7 +9,6 @@ production kernel is checked against closed forms in tests/test_kernel_closed_fo
 from __future__ import annotations
 
 import numpy as np
-
 from numba import njit
 
 from solver.kernel import shapes_at, zhai_parameters, zhai_step

@@ -22,10 +22,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .exceptions import SolverDivergenceError
-from .params import ModelParams, params_to_dict
-from .thresholds import canonical_irregularity, run_cells, validate_common
-from .validation import check_int_range, check_range
+from ..exceptions import SolverDivergenceError
+from ..params import ModelParams, params_to_dict
+from ..simulate import cosine_trough, simulate
+from ..validation import check_int_range, check_range
+from .driver import run_cells, validate_common
+from .parallel import blas_threads
+from .result_cache import ResultCache, atomic_write_json, atomic_write_npz, load_json, load_npz
+from .thresholds import canonical_irregularity
 
 __all__ = ["SURFACE_INDICES", "SurfaceTask", "SurfaceCell", "surface_cell", "ResponseSurface",
            "compute_surface", "CACHE_NAMESPACE"]
@@ -82,15 +86,11 @@ class SurfaceCell:
 
 def surface_cell(task: SurfaceTask) -> SurfaceCell:
     """Every depth of one (speed, wavelength) cell (the parallel task)."""
-    from .parallel import blas_threads
-
     with blas_threads(1):  # faster, and bit-identical results whatever the executor
         return _surface_cell(task)
 
 
 def _surface_cell(task: SurfaceTask) -> SurfaceCell:
-    from .simulate import cosine_trough, simulate
-
     idx: dict[str, list[float]] = {k: [] for k in SURFACE_INDICES}
     lost, div = [], []
     for d in task.depths_m:
@@ -215,8 +215,6 @@ class ResponseSurface:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write to ``.npz`` (arrays) or ``.json`` (nested lists, null = diverged), atomically."""
-        from .result_cache import atomic_write_json, atomic_write_npz
-
         p = Path(path)
         if p.suffix.lower() == ".npz":
             return atomic_write_npz(p, self.to_arrays())
@@ -227,8 +225,6 @@ class ResponseSurface:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ResponseSurface":
-        from .result_cache import load_json, load_npz
-
         p = Path(path)
         if not p.is_file():
             raise ValueError(f"surface file {str(p)!r} does not exist")
@@ -259,10 +255,8 @@ def compute_surface(
     """Peak indices at every (speed, wavelength, depth); see the module docstring.
 
     ``seed``: the irregularity sample (one seed for the whole surface; ignored without
-    irregularity). Executors and cache as in :func:`solver.thresholds.compute_thresholds`.
+    irregularity). Executors and cache as in :func:`solver.sweeps.thresholds.compute_thresholds`.
     """
-    from .result_cache import ResultCache
-
     t0 = time.perf_counter()
     speeds, waves = validate_common(speeds_kmh, wavelengths_m, mode)
     depths = [check_range(f"depths_m[{i}]", d, 0.0, 10.0, low_inclusive=False)

@@ -28,7 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from .atomic_io import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
+
+from ..atomic_io import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
 
 __all__ = [
     "CACHE_ENV", "default_cache_dir", "canonical_json", "hash_payload", "solver_fingerprint",
@@ -92,7 +93,9 @@ def hash_payload(payload: Any) -> str:
 
 
 def _package_dir() -> Path:
-    return Path(__file__).resolve().parent
+    """The ``solver`` package (this module's package's parent): its whole tree is
+    fingerprinted, not only :mod:`solver.sweeps`."""
+    return Path(__file__).resolve().parents[1]
 
 
 def _fingerprint_files(root: Path) -> list[Path]:

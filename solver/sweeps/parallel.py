@@ -6,10 +6,11 @@
   processes; for debugging and tiny sweeps);
 * default: a local :class:`~concurrent.futures.ProcessPoolExecutor` with ``workers`` processes
   (default ``os.cpu_count()``) and an ``initializer`` run once per worker. Start method
-  ``"auto"``: ``fork`` while the parent runs a single thread (instant start, the children
-  inherit the compiled kernels), else ``spawn`` (forking a multi-threaded parent, e.g. one
-  holding a Dask client, can deadlock). With ``spawn`` the main module is re-imported in each
-  worker: scripts must guard their entry point with ``if __name__ == "__main__":``;
+  ``"auto"``: ``fork`` while the parent runs a single thread, tqdm's monitor aside (instant
+  start, the children inherit the compiled kernels), else ``spawn`` (forking a multi-threaded
+  parent, e.g. one holding a Dask client, can deadlock). With ``spawn`` the main module is
+  re-imported in each worker: scripts must guard their entry point with
+  ``if __name__ == "__main__":``;
 * ``dask_address="tcp://host:8786"`` (or a ``distributed`` Client / cluster object): the
   ``concurrent.futures`` facade of a Dask distributed cluster,
   ``distributed.Client(address).get_executor(pure=False)``; the initializer is run once on every
@@ -41,11 +42,19 @@ import contextlib
 import ctypes
 import functools
 import multiprocessing
-import re
 import os
+import re
 import sys
 import threading
 from typing import Any, Callable, Iterable, Iterator, Sequence
+
+import numpy  # noqa: F401  (loads numpy's BLAS library before blas_threads looks for it)
+import scipy.linalg  # noqa: F401  (and scipy's)
+from tqdm import tqdm
+
+from ..fast import fast_indices
+from ..params import ModelParams
+from ..simulate import cosine_trough, simulate
 
 __all__ = ["InProcessExecutor", "make_executor", "run_tasks", "warm_worker", "is_warm",
            "default_workers", "executor_kind", "chunk", "blas_threads"]
@@ -86,9 +95,6 @@ def _openblas_controls() -> tuple[tuple[Any, Any], ...]:
 @contextlib.contextmanager
 def blas_threads(n: int = 1) -> Iterator[None]:
     """Run the block with ``n`` OpenBLAS threads (numpy's and scipy's); restore afterwards."""
-    import numpy  # noqa: F401  (load the BLAS libraries before looking for them)
-    import scipy.linalg  # noqa: F401
-
     controls = _openblas_controls()
     before = [get() for get, _ in controls]
     try:
@@ -116,7 +122,7 @@ class InProcessExecutor(cf.Executor):
         if initializer is not None:
             initializer(*initargs)
 
-    def submit(self, fn, /, *args, **kwargs):  # noqa: D401 - Executor API
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:  # noqa: D401 - Executor API
         if self._shutdown:
             raise RuntimeError("cannot schedule new futures after shutdown")
         fut: cf.Future = cf.Future()
@@ -180,9 +186,23 @@ def make_executor(workers: int | None = None, dask_address: Any = None, *,
 def _start_method(name: str) -> str:
     if name != "auto":
         return name
-    if "fork" in multiprocessing.get_all_start_methods() and threading.active_count() == 1:
+    if "fork" in multiprocessing.get_all_start_methods() and not _other_threads():
         return "fork"
     return "spawn"
+
+
+def _other_threads() -> list[threading.Thread]:
+    """Threads of this process besides the calling one and tqdm's monitor.
+
+    tqdm starts its monitor thread for every bar, even a disabled one, and a disabled bar never
+    stops it. The monitor is a daemon that sleeps on an event and holds only tqdm's own lock,
+    for microseconds every 10 s; the sweep tasks draw no bars, so it does not make forking
+    unsafe.
+    """
+    me = threading.current_thread()
+    return [t for t in threading.enumerate()
+            if t is not me and not (type(t).__name__ == "TMonitor"
+                                    and type(t).__module__.startswith("tqdm"))]
 
 
 @contextlib.contextmanager
@@ -223,18 +243,12 @@ def warm_worker(params: Any = None, mode: str = "full") -> None:
     Runs one 2 m simulation over a 1 mm trough; later calls with the same arguments return
     at once. Used as the worker initializer of the sweeps.
     """
-    from .params import ModelParams
-
     params = params if params is not None else ModelParams()
     key = (hash(params), mode)
     with _WARM_LOCK:
         if key in _WARMED:
             return
-        from .simulate import cosine_trough, simulate
-
         if mode == "fast":
-            from .fast import fast_indices
-
             fast_indices(100.0, cosine_trough(10.0, 1e-3), params=params)
         else:
             simulate(100.0, cosine_trough(10.0, 1e-3), irregularity="none", params=params,
@@ -244,8 +258,6 @@ def warm_worker(params: Any = None, mode: str = "full") -> None:
 
 def is_warm(params: Any = None, mode: str = "full") -> bool:
     """True once :func:`warm_worker` has run in this process for (params, mode)."""
-    from .params import ModelParams
-
     params = params if params is not None else ModelParams()
     return (hash(params), mode) in _WARMED
 
@@ -254,12 +266,11 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Iterable[Any], executor: cf.Execu
               progress: bool = True, desc: str | None = None) -> list[Any]:
     """``[fn(t) for t in tasks]`` on ``executor``, results in task order.
 
-    A tqdm bar on stderr counts finished tasks (``progress=False`` hides it; it also hides
-    itself when stderr is not a terminal). If a task raises, the remaining tasks are cancelled
-    and the exception is re-raised.
+    A tqdm bar on stderr counts finished tasks (``progress=False`` hides it; it is also hidden
+    when stderr is not a terminal). A hidden bar is not created at all: tqdm would start its
+    monitor thread for it and never stop it. If a task raises, the remaining tasks are
+    cancelled and the exception is re-raised.
     """
-    from tqdm import tqdm
-
     tasks = list(tasks)
     futures: list[cf.Future] = []
     try:
@@ -267,16 +278,24 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Iterable[Any], executor: cf.Execu
             futures.append(executor.submit(fn, t))
         index = {id(f): i for i, f in enumerate(futures)}
         results: list[Any] = [None] * len(futures)
-        with tqdm(total=len(futures), desc=desc, file=sys.stderr, unit="task",
-                  disable=None if progress else True, leave=False) as bar:
+        shown = progress and _is_terminal(sys.stderr)
+        with (tqdm(total=len(futures), desc=desc, file=sys.stderr, unit="task", leave=False)
+              if shown else contextlib.nullcontext()) as bar:
             for fut in cf.as_completed(futures):
                 results[index[id(fut)]] = fut.result()
-                bar.update(1)
+                if bar is not None:
+                    bar.update(1)
         return results
     except BaseException:
         for f in futures:
             f.cancel()
         raise
+
+
+def _is_terminal(stream: Any) -> bool:
+    """tqdm's own test for ``disable=None``: a stream without ``isatty`` counts as a terminal."""
+    isatty = getattr(stream, "isatty", None)
+    return isatty is None or bool(isatty())
 
 
 def chunk(seq: Sequence[Any], n: int) -> list[list[Any]]:

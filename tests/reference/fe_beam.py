@@ -1,4 +1,5 @@
-"""Finite-element model of the rail-fastener-slab-mortar stack (check of :mod:`rail_deformation`).
+"""Finite-element model of the rail-fastener-slab-mortar stack (check of
+:mod:`solver.rail_deformation`; it was solver/fe_beam.py, only the tests use it).
 
 Euler-Bernoulli beams with Hermite cubic elements (2 DOF per node: w, theta = dw/dx; z and w
 positive downward), assembled with scipy.sparse and solved directly:
@@ -27,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .rail_deformation import (
+from solver.rail_deformation import (
     DEFAULT_RAIL_EI_NM2,
     DEFAULT_SLAB_EI_NM2,
     RailDeformation,
@@ -35,7 +36,7 @@ from .rail_deformation import (
     rail_layout,
     validate_grid,
 )
-from .validation import check_finite
+from solver.validation import check_finite
 
 __all__ = ["fe_rail_profile_from_settlement", "fe_static_point_load", "PointLoadResult"]
 
@@ -242,7 +243,8 @@ def fe_static_point_load(
     except (TypeError, ValueError):
         off = math.nan
     if not (math.isfinite(off) and 0.0 <= off <= 0.5 * lf):
-        raise ValueError(f"load_offset_m={load_offset_m!r} is out of range: must be in [0, fastener_spacing_m/2={0.5 * lf!r}]")
+        raise ValueError(f"load_offset_m={load_offset_m!r} is out of range: "
+                         f"must be in [0, fastener_spacing_m/2={0.5 * lf!r}]")
     J = n_fasteners_each_side
     if isinstance(J, bool) or not isinstance(J, (int, np.integer)) or J < 1:
         raise ValueError(f"n_fasteners_each_side={J!r} is out of range: must be an integer >= 1")

@@ -19,7 +19,10 @@ Method ("first exceeded"), per (speed, wavelength, seed) cell:
 Every simulation gives all indices: one cell's evaluations are cached per depth and shared by
 its limits. A run that raises :class:`~solver.exceptions.SolverDivergenceError` counts as
 exceeding every limit there (no index is available; the response is unbounded); a run with
-contact loss (a wheel load below 1 kN) counts as exceeding the safety limits. Both are recorded
+contact loss (:func:`solver.indices.contact_lost`: a low-passed wheel load below
+:data:`solver.indices.CONTACT_LOSS_LOAD_N`, the same definition for ``mode="fast"``) counts as
+exceeding the safety limits: its unloading is 1 and its Q/P undefined (NaN), which counts as
+exceeded, and it is not a divergence. Both are recorded
 (``CellResult.diverged_depths``, ``contact_lost_depths``) and the threshold's ``cause`` says
 what made the bracket's upper end exceed: ``"index"``, ``"contact_loss"`` or ``"divergence"``.
 
@@ -32,10 +35,11 @@ max and the count. The irregularity sample of one seed is the same at every dept
 "safety" is, per seed, the smaller of the unloading and derailment-coefficient depths;
 "comfort" the car-body acceleration depth (``car_body_acc_front`` by default).
 
-Results are cached on disk per cell (:mod:`solver.result_cache`), keyed by a sha256 of every
-input (full parameter dict, speed, wavelength, seed, irregularity, limits, max depth, tolerance,
-scan, mode, solver source fingerprint). Cells run in parallel on :mod:`solver.parallel`
-executors (local processes or Dask).
+Results are cached on disk per cell (:mod:`solver.sweeps.result_cache`), keyed by a sha256 of
+every input (full parameter dict, speed, wavelength, seed, irregularity, limits, max depth,
+tolerance, scan, mode, solver source fingerprint). Cells run in parallel on
+:mod:`solver.sweeps.parallel` executors (local processes or Dask) through the generic cell
+driver :func:`solver.sweeps.driver.run_cells`.
 """
 
 from __future__ import annotations
@@ -48,14 +52,20 @@ import os
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
+from scipy.optimize import brentq
 
-from . import indices as ix
-from .exceptions import SolverDivergenceError
-from .params import ModelParams, params_to_dict
-from .validation import check_int_range, check_range
+from .. import indices as ix
+from ..exceptions import SolverDivergenceError
+from ..fast import fast_indices
+from ..params import ModelParams, params_to_dict
+from ..simulate import cosine_trough, simulate
+from ..validation import check_int_range, check_range
+from .driver import run_cells, validate_common
+from .parallel import blas_threads
+from .result_cache import ResultCache, atomic_write_json, atomic_write_text, load_json
 
 __all__ = [
     "Limit", "COMFORT_INDICES", "default_limits", "derive_seeds", "scan_depths",
@@ -99,8 +109,7 @@ class Limit:
 #: ``mode="fast"``: every depth is judged by the fast evaluator (:mod:`solver.fast`) on the same
 #: excitation as the full solver, instead of a time-domain simulation.
 FAST_MODE = "fast"
-FAST_INDICES = ("car_body_acc_front", "car_body_acc_centre", "wheel_unloading",
-                "derailment_coefficient")
+FAST_INDICES = ix.FAST_INDEX_NAMES
 
 
 def default_limits(comfort_index: str = "car_body_acc_front",
@@ -189,17 +198,14 @@ class DepthEvaluator:
         return ev
 
     def _simulate(self, depth_m: float) -> Evaluation:
-        from .simulate import cosine_trough, simulate
-
         self.n_simulations += 1
         if self.mode == FAST_MODE:
-            from .fast import fast_indices
-
             res = fast_indices(self.speed_kmh, cosine_trough(self.wavelength_m, depth_m),
                                self.irregularity,
                                self.seed if self.irregularity != "none" else None, self.params)
-            vals = {k: float(getattr(res, k)[0]) for k in FAST_INDICES}
-            return Evaluation(depth_m, vals, bool(res.contact_loss[0]), False, None)
+            sec = res.section(0)   # as the full solver reports them (Q/P NaN if contact lost)
+            vals = {k: float(sec[k]) for k in FAST_INDICES}
+            return Evaluation(depth_m, vals, bool(sec[ix.CONTACT_LOST_NAME]), False, None)
         try:
             res = simulate(self.speed_kmh, settlement=cosine_trough(self.wavelength_m, depth_m),
                            irregularity=self.irregularity,
@@ -208,7 +214,8 @@ class DepthEvaluator:
         except SolverDivergenceError as exc:
             return Evaluation(depth_m, {}, contact_lost=False, diverged=True, message=str(exc))
         vals = {k: float(v) for k, v in res.indices.items()}
-        bad = [k for k, v in vals.items() if not math.isfinite(v)]
+        bad = [k for k, v in vals.items() if not math.isfinite(v)
+               and not (res.contact_lost and k in ix.UNDEFINED_WHEN_CONTACT_LOST)]
         if bad:
             return Evaluation(depth_m, vals, bool(res.contact_lost), True,
                               f"non-finite indices {bad}")
@@ -219,8 +226,8 @@ class DepthEvaluator:
 
 
 def exceedance(ev: Evaluation, limit: Limit) -> float:
-    """g = index/limit - 1 (>= 0: limit reached); forced positive by divergence (any limit) and
-    by contact loss (safety limits)."""
+    """g = index/limit - 1 (>= 0: limit reached); forced positive by divergence (any limit), by
+    an undefined index (Q/P where contact is lost) and by contact loss (safety limits)."""
     if ev.diverged:
         return _FORCED_EXCEEDANCE
     v = ev.indices.get(limit.index)
@@ -271,8 +278,6 @@ class LimitThreshold:
 def find_threshold(evaluator: DepthEvaluator, limit: Limit, scan: Sequence[float],
                    tol_m: float = DEFAULT_TOL_M) -> LimitThreshold:
     """First-exceeded threshold of ``limit`` (see the module docstring) using ``evaluator``."""
-    from scipy.optimize import brentq
-
     def g(d: float) -> float:
         return exceedance(evaluator(d), limit)
 
@@ -378,8 +383,6 @@ class CellResult:
 
 def threshold_cell(task: CellTask) -> CellResult:
     """Thresholds of every limit in one cell (the parallel task; runs many simulations)."""
-    from .parallel import blas_threads
-
     t0 = time.perf_counter()
     ev = DepthEvaluator(task.speed_kmh, task.wavelength_m, task.irregularity, task.seed,
                         task.params, task.mode)
@@ -537,8 +540,8 @@ class ThresholdTable:
             st = self.stats(name)
             d = self.depths(name)
             cz = self.causes(name)
-            for i, v in enumerate(self.speeds_kmh):
-                for j, s in enumerate(self.wavelengths_m):
+            for i, _v in enumerate(self.speeds_kmh):
+                for j, _s in enumerate(self.wavelengths_m):
                     def num(x):
                         return "" if not np.isfinite(x) else f"{float(x):.6g}"
                     per_seed = ";".join("" if np.isnan(x) else f"{x:.6g}" for x in d[i, j])
@@ -573,8 +576,6 @@ class ThresholdTable:
 
     def write_csv(self, path: str | os.PathLike, speed_labels: Sequence[str] | None = None,
                   wavelength_labels: Sequence[str] | None = None) -> None:
-        from .result_cache import atomic_write_text
-
         atomic_write_text(path, self.to_csv(speed_labels, wavelength_labels))
 
     def format_text(self, speed_labels: Sequence[str] | None = None,
@@ -649,14 +650,10 @@ class ThresholdTable:
                    base_seed=d.get("base_seed"), key=d.get("key"))
 
     def save(self, path: str | os.PathLike) -> None:
-        from .result_cache import atomic_write_json
-
         atomic_write_json(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "ThresholdTable":
-        from .result_cache import load_json
-
         return cls.from_dict(load_json(path))
 
     def same_thresholds(self, other: "ThresholdTable") -> bool:
@@ -673,76 +670,7 @@ class ThresholdTable:
         return True
 
 
-# ----------------------------------------------------------------------------- driver
-def _check_grid(name: str, values: Iterable[float], low: float, high: float) -> list[float]:
-    vals = [check_range(f"{name}[{i}]", v, low, high) for i, v in enumerate(values)]
-    if not vals:
-        raise ValueError(f"{name} is empty: give at least one value")
-    if len(set(vals)) != len(vals):
-        raise ValueError(f"{name}={vals} has duplicate values")
-    return vals
-
-
-def validate_common(speeds_kmh, wavelengths_m, mode: str,
-                    extra_modes: tuple[str, ...] = ()) -> tuple[list[float], list[float]]:
-    from .model import MODES
-    from .simulate import SPEED_RANGE_KMH
-
-    speeds = _check_grid("speeds_kmh", speeds_kmh, *SPEED_RANGE_KMH)
-    waves = _check_grid("wavelengths_m", wavelengths_m, 0.5, 2000.0)
-    allowed = tuple(MODES) + tuple(extra_modes)
-    if mode not in allowed:
-        raise ValueError(f"mode={mode!r} is out of range: must be one of {allowed}")
-    return speeds, waves
-
-
-def run_cells(fn, tasks: list, *, cache, executor=None, workers: int | None = None,
-              dask_address: Any = None, progress: bool = False, desc: str | None = None,
-              params: ModelParams | None = None, mode: str = "full",
-              to_dict=None, from_dict=None) -> tuple[list, int, str]:
-    """Results of ``fn(task)`` for every task, from the per-task cache or computed in parallel.
-
-    Returns (results in task order, number of cache hits, executor kind).
-    """
-    from .parallel import default_workers, executor_kind, make_executor, run_tasks, warm_worker
-
-    keys = [cache.key_for(t.cache_payload()) for t in tasks]
-    results: list[Any] = [None] * len(tasks)
-    pending = []
-    for i, (t, k) in enumerate(zip(tasks, keys)):
-        hit = cache.get_json(k)
-        if hit is not None:
-            try:
-                results[i] = from_dict(hit)
-                continue
-            except (KeyError, TypeError, ValueError):
-                pass
-        pending.append(i)
-    n_hit = len(tasks) - len(pending)
-    kind = "cache"
-    if pending:
-        order = sorted(pending, key=lambda i: -tasks[i].cost())
-        todo = [tasks[i] for i in order]
-        if executor is not None:
-            kind = executor_kind(executor)
-            out = run_tasks(fn, todo, executor, progress=progress, desc=desc)
-        else:
-            w = workers
-            if w is None and dask_address is None:
-                w = min(default_workers(), len(todo))
-            with make_executor(w, dask_address, initializer=warm_worker,
-                               initargs=(params, mode)) as ex:
-                kind = executor_kind(ex)
-                out = run_tasks(fn, todo, ex, progress=progress, desc=desc)
-        for i, r in zip(order, out):
-            results[i] = r
-            try:
-                cache.put_json(keys[i], to_dict(r), inputs=tasks[i].cache_payload())
-            except OSError as exc:  # an unwritable cache must not lose the results
-                warnings.warn(f"result cache not written ({cache.root}): {exc}", RuntimeWarning)
-    return results, n_hit, kind
-
-
+# ----------------------------------------------------------------------------- the sweep
 def compute_thresholds(
     speeds_kmh: Sequence[float],
     wavelengths_m: Sequence[float],
@@ -776,13 +704,11 @@ def compute_thresholds(
         ``"german-low"`` or ``"german-high"``; then ``n_seeds`` samples from ``base_seed``.
     n_scan : number of scan depths (``max_depth * 2**-k``).
     executor : an existing Executor to use (not shut down); else one from
-        :func:`solver.parallel.make_executor` with ``workers`` (default: one process per core,
+        :func:`solver.sweeps.parallel.make_executor` with ``workers`` (default: one process per core,
         at most one per cell; 1 = in-process) or ``dask_address``.
     use_cache, cache_dir : per-cell on-disk cache (default ``$TUNNELGYM_CACHE_DIR`` or
         ``~/.cache/tunnelgym``).
     """
-    from .result_cache import ResultCache
-
     t0 = time.perf_counter()
     speeds, waves = validate_common(speeds_kmh, wavelengths_m, mode, extra_modes=(FAST_MODE,))
     if mode == FAST_MODE and comfort_index not in FAST_INDICES:

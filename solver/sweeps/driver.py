@@ -1,0 +1,99 @@
+"""The generic cell driver of the sweeps, and the grid checks they share.
+
+A sweep is a list of picklable cell tasks, each with ``cache_payload()`` (every input that
+affects its result, hashed into the cache key by
+:meth:`solver.sweeps.result_cache.ResultCache.key_for`) and ``cost()``
+(relative run time). :func:`run_cells` takes every cell it can from the per-cell cache
+(:mod:`solver.sweeps.result_cache`), runs the others on an executor
+(:mod:`solver.sweeps.parallel`: the one given, or one made for the sweep with
+:func:`~solver.sweeps.parallel.warm_worker` as initializer), the costliest first, with a
+progress bar, and stores each new result. :func:`solver.sweeps.thresholds.compute_thresholds`
+and :func:`solver.sweeps.surfaces.compute_surface` are built on it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any, Iterable
+
+from ..model import MODES
+from ..params import ModelParams
+from ..simulate import SPEED_RANGE_KMH
+from ..validation import check_range
+from .parallel import default_workers, executor_kind, make_executor, run_tasks, warm_worker
+
+__all__ = ["run_cells", "validate_common"]
+
+
+def _check_grid(name: str, values: Iterable[float], low: float, high: float) -> list[float]:
+    vals = [check_range(f"{name}[{i}]", v, low, high) for i, v in enumerate(values)]
+    if not vals:
+        raise ValueError(f"{name} is empty: give at least one value")
+    if len(set(vals)) != len(vals):
+        raise ValueError(f"{name}={vals} has duplicate values")
+    return vals
+
+
+def validate_common(speeds_kmh, wavelengths_m, mode: str,
+                    extra_modes: tuple[str, ...] = ()) -> tuple[list[float], list[float]]:
+    """(speeds, wavelengths) of a sweep's grid as float lists, checked: each non-empty, without
+    duplicates, speeds in :data:`solver.simulate.SPEED_RANGE_KMH`, wavelengths 0.5-2000 m, and
+    ``mode`` one of :data:`solver.model.MODES` or ``extra_modes``."""
+    speeds = _check_grid("speeds_kmh", speeds_kmh, *SPEED_RANGE_KMH)
+    waves = _check_grid("wavelengths_m", wavelengths_m, 0.5, 2000.0)
+    allowed = tuple(MODES) + tuple(extra_modes)
+    if mode not in allowed:
+        raise ValueError(f"mode={mode!r} is out of range: must be one of {allowed}")
+    return speeds, waves
+
+
+def run_cells(fn, tasks: list, *, cache, executor=None, workers: int | None = None,
+              dask_address: Any = None, progress: bool = False, desc: str | None = None,
+              params: ModelParams | None = None, mode: str = "full",
+              to_dict=None, from_dict=None) -> tuple[list, int, str]:
+    """Results of ``fn(task)`` for every task, from the per-task cache or computed in parallel.
+
+    ``fn``: the module-level cell function (picklable); ``tasks``: cells with
+    ``cache_payload()`` and ``cost()``; ``cache``: a
+    :class:`~solver.sweeps.result_cache.ResultCache`; ``to_dict`` / ``from_dict``: a result to
+    and from its cached JSON (a cached document ``from_dict`` rejects counts as a miss).
+    Pending cells run costliest first on ``executor`` (used, not shut down), else on
+    ``make_executor(workers, dask_address)`` with :func:`~solver.sweeps.parallel.warm_worker`
+    ``(params, mode)`` as initializer (``workers`` default: one process per core, at most one
+    per pending cell). Returns (results in task order, number of cache hits, executor kind).
+    """
+    keys = [cache.key_for(t.cache_payload()) for t in tasks]
+    results: list[Any] = [None] * len(tasks)
+    pending = []
+    for i, (_t, k) in enumerate(zip(tasks, keys)):
+        hit = cache.get_json(k)
+        if hit is not None:
+            try:
+                results[i] = from_dict(hit)
+                continue
+            except (KeyError, TypeError, ValueError):
+                pass
+        pending.append(i)
+    n_hit = len(tasks) - len(pending)
+    kind = "cache"
+    if pending:
+        order = sorted(pending, key=lambda i: -tasks[i].cost())
+        todo = [tasks[i] for i in order]
+        if executor is not None:
+            kind = executor_kind(executor)
+            out = run_tasks(fn, todo, executor, progress=progress, desc=desc)
+        else:
+            w = workers
+            if w is None and dask_address is None:
+                w = min(default_workers(), len(todo))
+            with make_executor(w, dask_address, initializer=warm_worker,
+                               initargs=(params, mode)) as ex:
+                kind = executor_kind(ex)
+                out = run_tasks(fn, todo, ex, progress=progress, desc=desc)
+        for i, r in zip(order, out):
+            results[i] = r
+            try:
+                cache.put_json(keys[i], to_dict(r), inputs=tasks[i].cache_payload())
+            except OSError as exc:  # an unwritable cache must not lose the results
+                warnings.warn(f"result cache not written ({cache.root}): {exc}", RuntimeWarning, stacklevel=2)
+    return results, n_hit, kind
