@@ -28,6 +28,7 @@ saves them as ``architecture: "sections"``.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -146,16 +147,15 @@ class _SectionMixin:
     """Replaces SB3's MLP extractor and action net by the shared per-section ones."""
 
     def _build_mlp_extractor(self) -> None:
-        n, f, _ = section_layout(int(np.prod(self.observation_space.shape)), self.action_space.nvec)
+        self.section_layout = section_layout(int(np.prod(self.observation_space.shape)), self.action_space.nvec)
+        n, f, _ = self.section_layout
         self.mlp_extractor = SectionExtractor(n, f, self.net_arch, self.activation_fn).to(self.device)
 
     def _build(self, lr_schedule: Any) -> None:
-        super()._build(lr_schedule)  # type: ignore[misc]
-        n, _, k = section_layout(int(np.prod(self.observation_space.shape)), self.action_space.nvec)
+        super()._build(lr_schedule)  # type: ignore[misc]  (calls _build_mlp_extractor)
+        n, _, k = self.section_layout
         self.action_net = SectionHead(n, self.mlp_extractor.section_dim_pi, k).to(self.device)
         if self.ortho_init:
-            from functools import partial
-
             self.action_net.apply(partial(self.init_weights, gain=0.01))
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 
