@@ -287,7 +287,7 @@ class DoNothing(HeuristicPolicy):
     PARAMS: ClassVar[ParamSpec] = {}
     _KERNEL = (0, ())
 
-    def _rule(self, feats, time_left, levels):
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float, levels: np.ndarray):
         n = self.n_sections
         return np.zeros(n, np.int64), np.zeros(n, bool), np.zeros(n, bool)
 
@@ -308,7 +308,7 @@ class SpeedRestrictionOnExceedance(HeuristicPolicy):
     SEARCH: ClassVar[dict[str, tuple[float, float]]] = {"fraction": (0.2, 1.5), "lift_ratio": (0.2, 1.0)}
     _KERNEL = (1, ("fraction", "lift_ratio"))
 
-    def _rule(self, feats, time_left, levels):
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float, levels: np.ndarray):
         p = self.params
         r = np.maximum.reduce([feats["car_body_acc"], feats["wheel_unloading"],
                                feats["derailment_coefficient"]])
@@ -338,10 +338,10 @@ class ThresholdMaintenance(HeuristicPolicy):
     _KERNEL = (2, ("shim_chord_mm", "grout_depth_mm", "grout_reserve_mm", "shim_reserve_mm"))
 
     @classmethod
-    def _check_params(cls, p) -> None:
+    def _check_params(cls, p: dict[str, float]) -> None:
         _check_reserves(cls.__name__, p)
 
-    def _rule(self, feats, time_left, levels):
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float, levels: np.ndarray):
         p = self.params
         chord = _mm("chord_offset", feats["chord_offset"])
         depth = _mm("depth", feats["depth"])
@@ -368,10 +368,10 @@ class PreventiveGrouting(HeuristicPolicy):
                                                         "min_depth_mm": (0.0, 100.0)}
     _KERNEL = (3, ("interval_months", "min_depth_mm"))
 
-    def _priority(self, feats):
+    def _priority(self, feats: dict[str, np.ndarray]):
         return feats["depth"]
 
-    def _rule(self, feats, time_left, levels):
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float, levels: np.ndarray):
         p = self.params
         months = feats["since_grouting"] * SINCE_GROUTING_SCALE_MONTHS
         # the feature is float32: allow for its rounding at the interval
@@ -403,14 +403,14 @@ class PracticeRules(HeuristicPolicy):
                    "grout_reserve_mm", "shim_reserve_mm"))
 
     @classmethod
-    def _check_params(cls, p) -> None:
+    def _check_params(cls, p: dict[str, float]) -> None:
         if not p["level1_chord_mm"] <= p["level2_chord_mm"] <= p["level3_chord_mm"]:
             raise ValueError(f"{cls.__name__}: level1_chord_mm <= level2_chord_mm <= level3_chord_mm "
                              f"must hold (got {p['level1_chord_mm']:g}, {p['level2_chord_mm']:g}, "
                              f"{p['level3_chord_mm']:g})")
         _check_reserves(cls.__name__, p)
 
-    def _rule(self, feats, time_left, levels):
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float, levels: np.ndarray):
         p = self.params
         chord = _mm("chord_offset", feats["chord_offset"])
         speed = ((chord > p["level1_chord_mm"]).astype(np.int64) + (chord > p["level2_chord_mm"])
@@ -430,7 +430,8 @@ _KERNEL_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 @jit
-def _act_kernel(kind, obs, masks, n, L, col, p, cap, out):
+def _act_kernel(kind: int, obs: np.ndarray, masks: np.ndarray, n: int, L: int, col: np.ndarray, p: np.ndarray,
+                cap: int, out: np.ndarray) -> bool:
     """:meth:`HeuristicPolicy._act_one` of the five policies, for every row of ``obs`` (k, 9 n + 1),
     float32 or float64) with ``masks`` (k or 1, n (L + 3)) into ``out`` (k, 2 n). ``kind``: 0
     do-nothing, 1 speed restriction, 2 threshold maintenance, 3 preventive grouting, 4 practice

@@ -5,8 +5,9 @@ A saved policy is two files side by side::
     policy.safetensors   the actor-critic state dict (torch tensors, safetensors format)
     policy.json          format and version, algorithm, env id and kwargs, observation shape,
                          action nvec, network architecture (``architecture``: ``mlp``, SB3's
-                         own, or ``sections``, :mod:`agents.section_policy`; net_arch,
-                         activation), the training
+                         own, ``sections``, :mod:`agents.section_policy`, or ``residual``,
+                         :mod:`agents.residual_policy`, with its ``teacher`` heuristic and
+                         parameters; net_arch, activation), the training
                          hyperparameters, the VecNormalize observation statistics (mean, var,
                          count, clip, epsilon) and the SHA-256 of the weights file
 
@@ -16,10 +17,11 @@ A saved policy is two files side by side::
     policy = load_policy("out/policy.json", env=env)                    # checks, then rebuilds
     action, _ = policy.predict(obs, action_masks=env.unwrapped.action_masks())
 
-Loading never imports a class named in the file: the algorithm and architecture pick one of four
+Loading never imports a class named in the file: the algorithm and architecture pick one of six
 known policy classes (SB3's ``ActorCriticPolicy`` for ``ppo``, sb3-contrib's
-``MaskableActorCriticPolicy`` for ``maskable-ppo``, or their per-section versions in
-:mod:`agents.section_policy`; a file without ``architecture`` is ``mlp``) and the activation one
+``MaskableActorCriticPolicy`` for ``maskable-ppo``, or their per-section or residual versions in
+:mod:`agents.section_policy` and :mod:`agents.residual_policy`; a file without ``architecture``
+is ``mlp``) and the activation one
 of :data:`ACTIVATIONS`. A weights file whose hash
 differs from the JSON's, a missing or extra tensor, a tensor of another shape, or a JSON that
 lacks a field or names another format fails with :class:`PolicyFileError` naming what is wrong.
@@ -151,6 +153,7 @@ def save_policy(model: Any, path: str | os.PathLike, env_id: str, env_kwargs: di
         "activation": _activation_name(pol.activation_fn),
         "share_features_extractor": bool(pol.share_features_extractor),
         "architecture": _architecture_of(pol),
+        **({"teacher": pol.teacher_spec} if _architecture_of(pol) == "residual" else {}),
         "weights_file": weights_path.name, "weights_sha256": hashlib.sha256(blob).hexdigest(),
         "tensors": {k: list(v.shape) for k, v in state.items()},
         "normalization": _normalization(vec_normalize),
@@ -312,6 +315,13 @@ def load_policy(path: str | os.PathLike, env: Any = None) -> SavedPolicy:
         cls = policy_class(meta["algo"], meta.get("architecture", "mlp"))
     except ValueError as exc:
         raise PolicyFileError(f"{where}: {exc}") from None
+    if meta.get("architecture") == "residual":
+        from .residual_policy import teacher_spec
+
+        try:
+            kwargs["teacher"] = teacher_spec(meta.get("teacher"))
+        except (TypeError, ValueError, AttributeError) as exc:
+            raise PolicyFileError(f"{where}: teacher={meta.get('teacher')!r} is invalid ({exc})") from None
     try:
         pol = cls(obs_space, act_space, lambda _: 0.0, **kwargs)
     except (TypeError, ValueError, KeyError) as exc:

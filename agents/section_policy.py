@@ -178,20 +178,29 @@ SectionActorCriticPolicy, MaskableSectionActorCriticPolicy = _classes()
 
 def policy_class(algo: str, architecture: str = ARCHITECTURE) -> type:
     """The policy class for ``algo`` (``ppo`` / ``maskable-ppo``) and ``architecture``
-    (``mlp``: SB3's own; ``sections``: this module's)."""
+    (``mlp``: SB3's own; ``sections``: this module's; ``residual``: :mod:`agents.residual_policy`)."""
     if architecture == "mlp":
         if algo == "maskable-ppo":
             from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
             return MaskableActorCriticPolicy
         from stable_baselines3.common.policies import ActorCriticPolicy
         return ActorCriticPolicy
+    if architecture == "residual":
+        from .residual_policy import MaskableResidualActorCriticPolicy, ResidualActorCriticPolicy
+
+        return MaskableResidualActorCriticPolicy if algo == "maskable-ppo" else ResidualActorCriticPolicy
     if architecture != ARCHITECTURE:
-        raise ValueError(f"architecture={architecture!r} is invalid: must be 'mlp' or {ARCHITECTURE!r}")
+        raise ValueError(f"architecture={architecture!r} is invalid: must be 'mlp', {ARCHITECTURE!r} or 'residual'")
     return MaskableSectionActorCriticPolicy if algo == "maskable-ppo" else SectionActorCriticPolicy
 
 
 def architecture_of(policy: Any) -> str:
-    """``"sections"`` for this module's policies, ``"mlp"`` otherwise."""
+    """``"sections"`` for this module's policies, ``"residual"`` for :mod:`agents.residual_policy`'s,
+    ``"mlp"`` otherwise."""
+    from .residual_policy import is_residual
+
+    if is_residual(policy):
+        return "residual"
     return ARCHITECTURE if isinstance(policy, _SectionMixin) else "mlp"
 
 

@@ -53,6 +53,9 @@ from .policy_io import ALGOS, _atomic_write_bytes, save_policy
 
 #: ``policy:`` value of a hyperparameter file selecting :mod:`agents.section_policy`
 SECTION_POLICY = "SectionPolicy"
+#: ``policy:`` value selecting :mod:`agents.residual_policy` (needs ``policy_kwargs.teacher``)
+RESIDUAL_POLICY = "ResidualPolicy"
+_ARCHITECTURES = {"MlpPolicy": "mlp", SECTION_POLICY: "sections", RESIDUAL_POLICY: "residual"}
 
 VEC_ENVS = ("dummy", "subproc")
 _EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate")
@@ -170,7 +173,8 @@ class _LivePolicy:
         else:
             self._mean = None
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True, action_masks=None):
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True, action_masks: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
         obs = np.asarray(observation, float)
         if self._mean is not None:
             obs = np.clip((obs - self._mean) / self._std, -self._clip, self._clip)
@@ -307,6 +311,47 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
     return cb
 
 
+def init_weights_from(model: Any, path: str | os.PathLike) -> dict[str, Any]:
+    """Load the weights of the saved policy ``path`` into ``model.policy`` (and its observation
+    statistics into the model's VecNormalize, when both normalise observations).
+
+    The algorithm and architecture must be the model's and every tensor must have the model's
+    shape; a per-section policy (:mod:`agents.section_policy`) has the same tensors for any number
+    of sections, so a policy trained on the Small env can start one for the standard env.
+    Returns what was loaded (path, its env id, tensor count) for ``run.json``."""
+    from .policy_io import _architecture_of, load_policy
+
+    saved = load_policy(path)
+    meta, where = saved.meta, f"init_from={str(path)!r}"
+    algo = "maskable-ppo" if type(model).__name__ == "MaskablePPO" else "ppo"
+    arch = _architecture_of(model.policy)
+    if meta["algo"] != algo or meta.get("architecture", "mlp") != arch:
+        raise ValueError(f"{where}: the saved policy is {meta['algo']} / {meta.get('architecture', 'mlp')}, "
+                         f"the run trains {algo} / {arch}")
+    want = {k: tuple(v.shape) for k, v in model.policy.state_dict().items()}
+    got = {k: tuple(v.shape) for k, v in saved.policy.state_dict().items()}
+    bad = sorted(k for k in set(want) | set(got) if want.get(k) != got.get(k))
+    if bad:
+        k = bad[0]
+        raise ValueError(f"{where}: tensor {k!r} is {got.get(k)} in the saved policy and {want.get(k)} in "
+                         f"the run's ({len(bad)} differ): train with the saved policy's net_arch (only a "
+                         f"SectionPolicy carries over to an env with another number of sections)")
+    model.policy.load_state_dict(saved.policy.state_dict(), strict=True)
+    vn = model.get_vec_normalize_env()
+    norm = meta.get("normalization")
+    if (vn is not None and vn.norm_obs) != (norm is not None):
+        raise ValueError(f"{where}: the saved policy was trained {'with' if norm else 'without'} observation "
+                         f"normalisation, the run {'uses' if vn is not None and vn.norm_obs else 'does not use'} it")
+    if norm is not None:
+        mean = np.asarray(norm["mean"], float)
+        if mean.shape != vn.obs_rms.mean.shape:
+            raise ValueError(f"{where}: its observation statistics have shape {mean.shape}, the env's "
+                             f"{vn.obs_rms.mean.shape}")
+        vn.obs_rms.mean, vn.obs_rms.var = mean.copy(), np.asarray(norm["var"], float).copy()
+        vn.obs_rms.count = float(norm["count"])
+    return {"path": str(path), "env_id": meta["env_id"], "tensors": len(got)}
+
+
 class TrainingDivergedError(ArithmeticError):
     """The policy's weights stopped being finite (an update blew up)."""
 
@@ -369,24 +414,32 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
           eval_seed: int = 100_000, checkpoint_freq: int = 20_000, keep_checkpoints: int = 3,
           vec: str = "dummy", progress: bool = True, tensorboard: bool = True,
           torch_threads: int | None = None, pretrain: str | None = None, pretrain_episodes: int = 200,
-          pretrain_epochs: int = 20, pretrain_seed: int = 200_000, pretrain_dagger: int = 0) -> TrainResult:
+          pretrain_epochs: int = 20, pretrain_seed: int = 200_000, pretrain_dagger: int = 0,
+          init_from: str | os.PathLike | None = None) -> TrainResult:
     """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total (None: the file's
     ``n_timesteps``); see the module docstring for the files written to ``out_dir``.
 
     ``resume=True`` continues from the newest checkpoint (the configuration must match
     ``run.json``); without it, a directory that already holds checkpoints is refused.
     ``eval_freq=0`` turns the periodic evaluation off (the final one still runs).
+    The policy's MultiDiscrete distribution is computed padded (:mod:`agents.distributions`: the
+    same values as SB3's, one tensor instead of one Categorical per action component).
     On KeyboardInterrupt a checkpoint is written before the exception propagates.
     ``pretrain``: a policy (``--policy`` form: heuristic name or file) whose ``pretrain_episodes``
     episodes from reset seed ``pretrain_seed`` the network is cloned from before PPO starts
     (:mod:`agents.pretrain`), followed by ``pretrain_dagger`` DAgger rounds of as many episodes
     each (the clone plays, the policy labels); the cloned policy is evaluated at step 0.
+    ``init_from``: a saved policy (:mod:`agents.policy_io` JSON) whose weights the new policy starts
+    from (:func:`init_weights_from`: same algorithm and architecture; a per-section policy may come
+    from an env with another number of sections, a curriculum); not with ``pretrain``.
     """
     import gymnasium as gym
     import torch
     from stable_baselines3.common.vec_env import VecNormalize
 
     import tunnelgym  # noqa: F401
+
+    from .distributions import use_padded_distribution
 
     _check_algo(algo)
     if env_id not in gym.registry:
@@ -409,19 +462,33 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     if unknown:
         raise ValueError(f"hyperparameters {unknown} are not supported by tunnelgym train")
     policy_name = hp.get("policy", "MlpPolicy")
-    if policy_name not in ("MlpPolicy", SECTION_POLICY):
+    if policy_name not in ("MlpPolicy", SECTION_POLICY, RESIDUAL_POLICY):
         raise ValueError(f"policy={policy_name!r} is invalid: must be 'MlpPolicy' (one MLP over the flat "
-                         f"observation) or {SECTION_POLICY!r} (one network shared by the sections)")
+                         f"observation), {SECTION_POLICY!r} (one network shared by the sections) or "
+                         f"{RESIDUAL_POLICY!r} (an MLP correcting a teacher heuristic)")
     algo_kwargs = {k: v for k, v in hp.items() if k not in _EXTRA_KEYS}
     algo_kwargs["learning_rate"] = _learning_rate(hp.get("learning_rate", 3e-4))
     policy_kwargs = _policy_kwargs(hp.get("policy_kwargs"))
     norm_kw = _normalize_kwargs(hp.get("normalize", True))
+    if policy_name == RESIDUAL_POLICY:
+        from .residual_policy import check_raw_observations, teacher_spec
+
+        check_raw_observations(norm_kw)
+        policy_kwargs["teacher"] = teacher_spec(policy_kwargs.get("teacher"))  # a bad name fails here
+    elif "teacher" in policy_kwargs or "prior_logit" in policy_kwargs:
+        raise ValueError(f"policy_kwargs.teacher / prior_logit are for policy: {RESIDUAL_POLICY}, not {policy_name}")
 
     run_dir = Path(out_dir)
     cfg = {"algo": algo, "env_id": env_id, "env_kwargs": dict(env_kwargs or {}), "seed": seed, "n_envs": n_envs,
            "timesteps": timesteps, "hyperparameters": hp, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
            "eval_seed": eval_seed, "checkpoint_freq": checkpoint_freq, "keep_checkpoints": keep_checkpoints,
            "vec": vec}
+    if init_from is not None:
+        if pretrain is not None:
+            raise ValueError("init_from and pretrain are exclusive: start from a saved policy or clone one")
+        if not Path(init_from).with_suffix(".json").is_file():
+            raise ValueError(f"init_from={str(init_from)!r} is not a saved policy file (policy.json)")
+        cfg["init_from"] = str(init_from)
     if pretrain is not None:
         cfg["pretrain"] = {"policy": str(pretrain),
                            "episodes": _check_int("pretrain_episodes", pretrain_episodes, 1),
@@ -471,17 +538,22 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
                 venv.training = True
             model = Algo.load(str(zp), env=venv, tensorboard_log=tb,
                               custom_objects={"learning_rate": algo_kwargs["learning_rate"]})
+            use_padded_distribution(model.policy)
         else:
             if norm_kw is not None:
                 venv = VecNormalize(venv, **norm_kw)
-            if policy_name == SECTION_POLICY:
+            if policy_name == "MlpPolicy":
+                policy: Any = "MlpPolicy"
+            else:
                 from .section_policy import policy_class
 
-                policy: Any = policy_class(algo)
-            else:
-                policy = "MlpPolicy"
+                policy = policy_class(algo, _ARCHITECTURES[policy_name])
             model = Algo(policy, venv, seed=seed, tensorboard_log=tb, policy_kwargs=policy_kwargs,
                          verbose=0, **algo_kwargs)
+            use_padded_distribution(model.policy)
+            if init_from is not None:
+                cfg["init_from_result"] = init_weights_from(model, init_from)
+                _atomic_write_bytes(run_dir / "run.json", (json.dumps(cfg, indent=1, default=str) + "\n").encode())
             if pretrain is not None:
                 from .pretrain import dagger
 
@@ -529,5 +601,6 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
                        learning_curve=read_learning_curve(run_dir))
 
 
-__all__ = ["train", "TrainResult", "TrainingDivergedError", "check_finite_weights", "load_hyperparameters",
-           "make_training_env", "latest_checkpoint", "save_checkpoint", "read_learning_curve", "VEC_ENVS"]
+__all__ = ["train", "TrainResult", "TrainingDivergedError", "check_finite_weights", "init_weights_from",
+           "load_hyperparameters", "make_training_env", "latest_checkpoint", "save_checkpoint", "read_learning_curve",
+           "VEC_ENVS"]

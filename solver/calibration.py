@@ -33,7 +33,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 import yaml
@@ -45,6 +45,9 @@ from .params import ModelParams, params_to_dict
 from .sweeps.parallel import default_workers, executor_kind, make_executor, run_tasks, warm_worker
 from .target_model import Prediction, TargetModel, run_item
 from .targets import Target, ThresholdTarget
+
+if TYPE_CHECKING:
+    import concurrent.futures as cf
 
 __all__ = ["FitQuality", "ParameterEstimate", "CalibrationResult", "calibrate",
            "fit_quality", "residual_vector", "write_fitted", "prepare_fit",
@@ -262,10 +265,10 @@ class CalibrationResult:
             head += ["full", "ratio"]
         rows = [head]
 
-        def num(v):
+        def num(v: float | None):
             return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.4g}"
 
-        def ratio(m, t):
+        def ratio(m: float | None, t: float):
             if m is None or np.isnan(t):
                 return ""
             return f"{m / t:.3f}"
@@ -380,7 +383,7 @@ def prepare_fit(params: ModelParams, fit: Sequence[str],
 class _Objective:
     """Residuals in x = ln(p / p0); caches the evaluations; batches Jacobian columns."""
 
-    def __init__(self, model: TargetModel, base: ModelParams, setup: FitSetup, executor,
+    def __init__(self, model: TargetModel, base: ModelParams, setup: FitSetup, executor: cf.Executor,
                  progress: bool):
         self.model = model
         self.base = base
@@ -555,7 +558,7 @@ def calibrate(target: Target, fit: Sequence[str],
     first = model.predict_fast(base) if model.mode == "fast" else None  # fills the profile
     # cache that the tasks carry along
 
-    def run(ex) -> CalibrationResult:
+    def run(ex: cf.Executor) -> CalibrationResult:
         t0 = time.perf_counter()
         obj = _Objective(model, base, setup, ex, progress)
         x0 = np.zeros(len(setup.names))

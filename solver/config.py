@@ -11,7 +11,7 @@ from numba import njit
 JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": False}
 
 
-def jit(func) -> Callable[..., Any]:
+def jit(func: Callable[..., Any]) -> Callable[..., Any]:
     """``@njit`` with the project's options."""
     return njit(**JIT_OPTIONS)(func)
 
@@ -21,6 +21,15 @@ def jit(func) -> Callable[..., Any]:
 FAST_JIT_OPTIONS = {"cache": True, "nogil": True, "fastmath": True}
 
 
-def jit_fast(func) -> Callable[..., Any]:
+#: The fast evaluator's options for the judged-sample passes of ``solver.fast._reduce_common``, less
+#: ``arcp`` (which lets LLVM replace a vectorised division by a reciprocal estimate: other bits)
+#: and with numpy's error model (Python's raises on a zero divisor, and that branch keeps the
+#: loop scalar): a division is then the same correctly rounded division, sixteen lanes wide.
+#: The divisors are >= min_load > 0, so the error model changes nothing.
+PASS_JIT_OPTIONS = {**FAST_JIT_OPTIONS, "error_model": "numpy",
+                    "fastmath": {"nnan", "ninf", "nsz", "contract", "afn", "reassoc"}}
+
+
+def jit_fast(func: Callable[..., Any]) -> Callable[..., Any]:
     """``@njit`` with the fast evaluator's options."""
     return njit(**FAST_JIT_OPTIONS)(func)

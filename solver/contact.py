@@ -47,14 +47,14 @@ SIDE_SIGNS = (-1.0, 1.0)
 
 
 @jit
-def side_sign(side) -> float:
+def side_sign(side: int) -> float:
     """s = -1 for side 0 (left), +1 for side 1 (right)."""
     return -1.0 if side == 0 else 1.0
 
 
 # --------------------------------------------------------------------------- kinematics
 @jit
-def contact_z(x, ws_dof, w, s, b) -> float:
+def contact_z(x: np.ndarray, ws_dof: np.ndarray, w: int, s: float, b: float) -> float:
     """Vertical position of the contact point of wheel (w, s): z_w + s b phi_w (x: the vehicle's
     displacements or velocities; ws_dof (n_ws, 5) the y, z, roll, yaw, spin DOF of each
     wheelset)."""
@@ -62,26 +62,27 @@ def contact_z(x, ws_dof, w, s, b) -> float:
 
 
 @jit
-def contact_y(x, ws_dof, w, r0) -> float:
+def contact_y(x: np.ndarray, ws_dof: np.ndarray, w: int, r0: float) -> float:
     """Lateral position of the contact point of wheelset w: y_w - r0 phi_w."""
     return x[ws_dof[w, WS_Y]] - r0 * x[ws_dof[w, WS_ROLL]]
 
 
 @jit
-def contact_slip(x, ws_dof, w, s, b, r0) -> float:
+def contact_slip(x: np.ndarray, ws_dof: np.ndarray, w: int, s: float, b: float, r0: float) -> float:
     """Longitudinal displacement of the contact point of wheel (w, s) relative to rolling:
     r0 beta_w - s b psi_w."""
     return r0 * x[ws_dof[w, WS_SPIN]] - s * b * x[ws_dof[w, WS_YAW]]
 
 
 @jit
-def contact_yaw(x, ws_dof, w) -> float:
+def contact_yaw(x: np.ndarray, ws_dof: np.ndarray, w: int) -> float:
     """Yaw angle psi_w of wheelset w (the lateral creepage's angle of attack)."""
     return x[ws_dof[w, WS_YAW]]
 
 
 @jit
-def add_wheel_forces(gen, ws_dof, w, s, b, r0, p, q, fx) -> None:
+def add_wheel_forces(gen: np.ndarray, ws_dof: np.ndarray, w: int, s: float, b: float, r0: float, p: float, q: float,
+                     fx: float) -> None:
     """gen += the generalised forces of wheel (w, s) carrying the rail's load ``p`` (upward on
     the wheel), lateral force ``q`` and longitudinal creep force ``fx``: the transpose of
     :func:`contact_z` (-p), :func:`contact_y` (q) and :func:`contact_slip` (fx)."""
@@ -96,22 +97,22 @@ def add_wheel_forces(gen, ws_dof, w, s, b, r0, p, q, fx) -> None:
 # Plain functions of a float or an array (numpy arithmetic, as the matrix builders need: numpy's
 # vectorised pow and libm's differ in the last bit), each compiled once more for the kernels
 # (``*_jit``, the same source).
-def hertz_load(dz, G) -> np.ndarray | float:
+def hertz_load(dz: np.ndarray | float, G: float) -> np.ndarray | float:
     """Normal load (N) at compression dz (m): (dz/G)^(3/2) for dz > 0, else 0 (contact lost)."""
     return (np.maximum(dz, 0.0) / G) ** 1.5
 
 
-def hertz_compression(P, G) -> np.ndarray | float:
+def hertz_compression(P: np.ndarray | float, G: float) -> np.ndarray | float:
     """Compression (m) under the load P (N): G P^(2/3) (the inverse of :func:`hertz_load`)."""
     return G * P ** (2.0 / 3.0)
 
 
-def hertz_tangent_stiffness(dz, G) -> np.ndarray | float:
+def hertz_tangent_stiffness(dz: np.ndarray | float, G: float) -> np.ndarray | float:
     """dP/d(dz) (N/m) at compression dz > 0: 3/2 dz^(1/2) / G^(3/2)."""
     return 1.5 * np.sqrt(dz) / G ** 1.5
 
 
-def hertz_stiffness(P, G) -> np.ndarray | float:
+def hertz_stiffness(P: np.ndarray | float, G: float) -> np.ndarray | float:
     """Linearised contact stiffness (N/m) at the load P: k_H = 3/2 P^(1/3) / G (the tangent
     stiffness at the compression G P^(2/3))."""
     return 1.5 * P ** (1.0 / 3.0) / G

@@ -55,20 +55,25 @@ from __future__ import annotations
 import dataclasses
 import functools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.fft as sfft
+from numba import njit
 
 from . import indices as ix
-from .config import jit, jit_fast
+from .config import PASS_JIT_OPTIONS, jit, jit_fast
 from .contact import contact_rows, hertz_stiffness
 from .excitation import build_excitation, run_geometry
 from .model import CoupledModel, build_model
 from .params import ModelParams
-from .settlement import NoSettlement
+from .settlement import NoSettlement, SettlementProfile
 from .track import shape_functions
 from .validation import check_range
 from .vehicle import BODY, PITCH, Z
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 #: output channel of the car-body acceleration at the centre (channel 0: above the front bogie)
 OUT_ACC_CENTRE = 1
@@ -226,7 +231,8 @@ def frequency_response(model: CoupledModel, speed_m_s: float, omega: np.ndarray)
 
 
 @jit_fast
-def _apply_response(H, U, a, b, f0, f1, Y):
+def _apply_response(H: np.ndarray, U: np.ndarray, a: np.ndarray, b: np.ndarray, f0: np.ndarray,
+                    f1: np.ndarray, Y: np.ndarray):
     """Y[s, o, j] = sum_c H[j-th bin] (U[s, c, j] - a[s, c] f0[j] - b[s, c] f1[j]).
 
     U is the rfft of the raw profiles; subtracting a f0 + b f1 refers them to the chord
@@ -246,7 +252,7 @@ def _apply_response(H, U, a, b, f0, f1, Y):
 
 
 @jit_fast
-def _reduce_one(y, s, j0, j1, P0, Q0, n_wheel, min_load):
+def _reduce_one(y: np.ndarray, s: int, j0: int, j1: int, P0: np.ndarray, Q0: np.ndarray, n_wheel: int, min_load: float):
     """(max |acc front|, max |acc centre|, max -dP/P0, max |Q|/max(P, min_load)) of row s of
     y (ns, 2 + 2 n_wheel, n) over the samples j0 <= j < j1, each refined by a parabola
     through the extreme sample and its neighbours when it lies inside the range (histories
@@ -275,15 +281,19 @@ def _reduce_one(y, s, j0, j1, P0, Q0, n_wheel, min_load):
 
 
 @jit_fast
-def _reduce_peaks(y, P0, Q0, n_wheel, j0, j1, acc_f, acc_c, unload, qp, min_load):
+def _reduce_peaks(y: np.ndarray, P0: np.ndarray, Q0: np.ndarray, n_wheel: int, j0: int, j1: int,
+                  acc_f: np.ndarray, acc_c: np.ndarray, unload: np.ndarray, qp: np.ndarray,
+                  min_load: float):
     """Peaks (:func:`_reduce_one`) of every row of y over the samples j0 <= j < j1."""
     for s in range(y.shape[0]):
         acc_f[s], acc_c[s], unload[s], qp[s] = _reduce_one(y, s, j0, j1, P0, Q0, n_wheel, min_load)
 
 
 @jit_fast
-def _reduce_peaks_ranges(y, P0, Q0, n_wheel, rows, j0s, j1s, out, acc_f, acc_c, unload, qp,
-                         min_load):
+def _reduce_peaks_ranges(y: np.ndarray, P0: np.ndarray, Q0: np.ndarray, n_wheel: int,
+                         rows: np.ndarray, j0s: np.ndarray, j1s: np.ndarray, out: np.ndarray,
+                         acc_f: np.ndarray, acc_c: np.ndarray, unload: np.ndarray, qp: np.ndarray,
+                         min_load: float):
     """:func:`_reduce_peaks` for several judged ranges per row: range r is samples
     j0s[r] <= j < j1s[r] of row rows[r] of y; its peaks go to entry out[r] of the
     (preallocated) outputs."""
@@ -294,7 +304,7 @@ def _reduce_peaks_ranges(y, P0, Q0, n_wheel, rows, j0s, j1s, out, acc_f, acc_c, 
 
 
 @jit_fast
-def _qp(y, s, w, n_wheel, j, P0, Q0, min_load):
+def _qp(y: np.ndarray, s: int, w: int, n_wheel: int, j: int, P0: np.ndarray, Q0: np.ndarray, min_load: float):
     """|Q| / max(P, min_load) of wheel w at sample j."""
     p = P0[w] + y[s, 2 + w, j]
     if p < min_load:
@@ -303,7 +313,7 @@ def _qp(y, s, w, n_wheel, j, P0, Q0, min_load):
 
 
 @jit_fast
-def _vertex(y0, y1, y2):
+def _vertex(y0: float, y1: float, y2: float):
     """Vertex value of the parabola through three equally spaced samples (y1 the largest)."""
     den = y0 - 2.0 * y1 + y2
     if den >= 0.0:
@@ -312,7 +322,7 @@ def _vertex(y0, y1, y2):
 
 
 @jit_fast
-def _peak_of(y, s, ch, offset, scale, absolute, j0, j1):
+def _peak_of(y: np.ndarray, s: int, ch: int, offset: float, scale: float, absolute: bool, j0: int, j1: int):
     """max over j0 <= j < j1 of (offset + scale y[s, ch, j]) or of its absolute value,
     parabola-refined when the extreme sample is inside the range."""
     i = j0
@@ -404,7 +414,8 @@ def judged_samples(judge_from_m: float, judge_to_m: float, spacing_m: float,
 
 
 @jit
-def _judged_sample_ranges(lo, hi, spacing, n, j0s, j1s):
+def _judged_sample_ranges(lo: np.ndarray, hi: np.ndarray, spacing: float, n: int, j0s: np.ndarray,
+                          j1s: np.ndarray):
     """:func:`judged_samples` for every range [lo[r], hi[r]] (the same arithmetic; no
     fastmath, so the sample indices equal the scalar function's)."""
     eps = 1e-9
@@ -416,7 +427,7 @@ def _judged_sample_ranges(lo, hi, spacing, n, j0s, j1s):
 
 
 @jit
-def _first_bad_range(ranges, lengths):
+def _first_bad_range(ranges: np.ndarray, lengths: np.ndarray):
     """Index of the first row [lo, hi] of ``ranges`` that is not a judged range of
     :func:`judged_range` on lengths[row] (0 <= lo < lengths[row], lo < hi <= lengths[row];
     NaN fails), or -1."""
@@ -444,7 +455,7 @@ class CheckedRuns:
         return self.ranges_m[self.offsets[r]:self.offsets[r + 1]]
 
 
-def checked_runs(speeds_kmh, dx_m: float, profiles_m, judge_ranges_m, *,
+def checked_runs(speeds_kmh: list, dx_m: float, profiles_m: list, judge_ranges_m: list, *,
                  min_length_m: float = 0.0,
                  speed_range_kmh: tuple[float, float] = (5.0, 400.0),
                  check_finite: bool = True) -> CheckedRuns:
@@ -544,7 +555,7 @@ def split_runs(offsets: np.ndarray, acc_f: np.ndarray, acc_c: np.ndarray, unload
     return [FastResult(acc_f[a:b], acc_c[a:b], unload[a:b], qp[a:b], contact_lost[a:b])
             for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist())]
 
-def _section_rows(name: str, value) -> np.ndarray:
+def _section_rows(name: str, value: np.ndarray) -> np.ndarray:
     """``value`` as a 2-D float array (n_sections, n_x), or ValueError naming ``name``."""
     try:
         a = np.asarray(value, dtype=float)
@@ -557,7 +568,7 @@ def _section_rows(name: str, value) -> np.ndarray:
     return a
 
 
-def checked_rows(speeds_kmh, profiles_m) -> tuple[np.ndarray, np.ndarray]:
+def checked_rows(speeds_kmh: list | np.ndarray, profiles_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(speeds (ns,), profiles (ns, 4, n_x)) of an ``evaluate_rows`` call, shapes checked."""
     u = np.asarray(profiles_m)
     if u.ndim != 3 or u.shape[1] != 4:
@@ -574,11 +585,11 @@ def _instance_lru_cache(maxsize: int):
     """``functools.lru_cache`` for a method with one cache per instance (in the instance's
     ``_method_caches``, dropped when pickled): an lru_cache on the class would keep every
     instance it has seen alive through its keys and share one size bound among them."""
-    def decorate(method):
+    def decorate(method: Callable[..., Any]):
         name = method.__name__
 
         @functools.wraps(method)
-        def cached(self, *args, **kwargs):
+        def cached(self: Any, *args: Any, **kwargs: Any) -> Any:
             caches = self.__dict__.setdefault("_method_caches", {})
             cache = caches.get(name)
             if cache is None:
@@ -739,7 +750,7 @@ class FastEvaluator:
                           wheel_unloading=unload, derailment_coefficient=qp,
                           contact_lost=self._contact_lost(unload))
 
-    def evaluate_rows(self, speeds_kmh, dx_m: float, profiles_m: np.ndarray, *,
+    def evaluate_rows(self, speeds_kmh: list | np.ndarray, dx_m: float, profiles_m: np.ndarray, *,
                       judge_from_m: float | None = None,
                       judge_to_m: float | None = None) -> FastResult:
         """Rows at their own speeds: ``profiles_m`` (n_sections, 4, n_x), per row the vertical
@@ -798,7 +809,7 @@ class FastEvaluator:
                           wheel_unloading=unload, derailment_coefficient=qp,
                           contact_lost=self._contact_lost(unload))
 
-    def evaluate_runs(self, speeds_kmh, dx_m: float, profiles_m, judge_ranges_m
+    def evaluate_runs(self, speeds_kmh: list, dx_m: float, profiles_m: list, judge_ranges_m: list
                       ) -> list[FastResult]:
         """Runs of sections, each crossed in one pass at its own speed, judged per range.
 
@@ -884,8 +895,9 @@ class FastEvaluator:
         n_out = y.shape[2]
         return np.arange(n_out) * (dx_m * n / n_out), y.astype(float) * (n_out / n)
 
-    def _checked(self, speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
-                 lateral_right_m) -> tuple[float, float, np.ndarray]:
+    def _checked(self, speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray,
+                 vertical_right_m: np.ndarray, lateral_left_m: np.ndarray | None,
+                 lateral_right_m: np.ndarray | None) -> tuple[float, float, np.ndarray]:
         """Checked speed, grid step and the profiles stacked as u (ns, 4, n_x) float32 (the
         checks of :meth:`evaluate`)."""
         speed_kmh = check_range("speed_kmh", speed_kmh, 5.0, 400.0)
@@ -962,7 +974,7 @@ def common_channel_basis(Hv: np.ndarray, rtol: float = COMMON_CHANNEL_RTOL, *,
 
 
 @jit
-def _level_scan(lev, levels_kmh, present):
+def _level_scan(lev: np.ndarray, levels_kmh: np.ndarray, present: np.ndarray):
     """present[l] = level l occurs in lev; returns the level of the highest speed in lev, or
     -1 - r for the first entry r out of range (0 <= lev[r] < levels_kmh.size)."""
     L = levels_kmh.shape[0]
@@ -979,7 +991,7 @@ def _level_scan(lev, levels_kmh, present):
 
 
 @jit
-def _need_fill(present, have):
+def _need_fill(present: np.ndarray, have: np.ndarray):
     """The first level that occurs (present) whose fixed histories are not kept yet, or -1."""
     for l in range(present.shape[0]):
         if present[l] and not have[l]:
@@ -988,7 +1000,7 @@ def _need_fill(present, have):
 
 
 @jit
-def _cast_line(line, first, step, n_x, buf, a, b):
+def _cast_line(line: np.ndarray, first: int, step: int, n_x: int, buf: np.ndarray, a: np.ndarray, b: np.ndarray):
     """buf[r, :n_x] = float32(line[first + r step : first + r step + n_x]), a[r] = buf[r, 0],
     b[r] = buf[r, n_x - 1] - a[r] (float32, as :meth:`FastEvaluator.evaluate_rows`). Returns
     False if a value is not finite."""
@@ -1006,7 +1018,7 @@ def _cast_line(line, first, step, n_x, buf, a, b):
 
 
 @jit
-def _cast_rows(src, n_x, buf, a, b):
+def _cast_rows(src: np.ndarray, n_x: int, buf: np.ndarray, a: np.ndarray, b: np.ndarray):
     """buf[r, :n_x] = float32(src[r, :n_x]); a[r] = buf[r, 0]; b[r] = buf[r, n_x - 1] - a[r]
     (float32, as :meth:`FastEvaluator.evaluate_rows`). Returns False if a value is not finite."""
     ok = True
@@ -1022,7 +1034,8 @@ def _cast_rows(src, n_x, buf, a, b):
 
 
 @jit_fast
-def _apply_common(Hb, lev, rows, Uc, a, b, f0, f1, Yb):
+def _apply_common(Hb: np.ndarray, lev: np.ndarray, rows: np.ndarray, Uc: np.ndarray, a: np.ndarray,
+                  b: np.ndarray, f0: np.ndarray, f1: np.ndarray, Yb: np.ndarray):
     """Yb[i, m, j] = Hb[lev[r], m, j] (Uc[r, j] - a[r] f0[j] - b[r] f1[j]), r = rows[i], j < nk:
     the basis responses to the common input of row r referred to its end chord (as
     :func:`_apply_response`). Hb (L, nb, nk), Uc (ns, >= nk), Yb (len(rows), nb, >= nk): the
@@ -1043,13 +1056,14 @@ def _apply_common(Hb, lev, rows, Uc, a, b, f0, f1, Yb):
 
 
 @jit_fast
-def _hist(yF, l, r, o, yb, i, m, j0, c, j):
+def _hist(yF: np.ndarray, l: int, r: int, o: int, yb: np.ndarray, i: int, m: int, j0: int, c: float, j: int):
     """Sample j of the judged history of output o (float64): fixed part + c x common part."""
     return np.float64(yF[l, r, o, j]) + c * np.float64(yb[i, m, j0 + j])
 
 
 @jit_fast
-def _qp_at(yF, l, r, op, oq, yb, i, mp, mq, j0, cp, cq, p0, q0, min_load, j):
+def _qp_at(yF: np.ndarray, l: int, r: int, op: int, oq: int, yb: np.ndarray, i: int, mp: int,
+           mq: int, j0: int, cp: float, cq: float, p0: float, q0: float, min_load: float, j: int):
     """|Q| / max(P, min_load) at judged sample j (float64), as :func:`_qp`."""
     p = p0 + _hist(yF, l, r, op, yb, i, mp, j0, cp, j)
     if p < min_load:
@@ -1058,7 +1072,7 @@ def _qp_at(yF, l, r, op, oq, yb, i, mp, mq, j0, cp, cq, p0, q0, min_load, j):
 
 
 @jit_fast
-def _max_first(t, nj):
+def _max_first(t: np.ndarray, nj: int):
     """(max of t[:nj], index of its first occurrence), as the loop ``if t[j] > best`` of
     :func:`_peak_of` finds them, over eight independent lanes (first occurrence per lane,
     ties between lanes to the lowest index) so that the compares run in parallel."""
@@ -1121,17 +1135,75 @@ def _max_first(t, nj):
     return best, idx
 
 
+
+
+@njit(**PASS_JIT_OPTIONS)
+def _abs_pass(f: np.ndarray, b: np.ndarray, c32: float, t: np.ndarray):
+    """t[j] = |f[j] + c32 b[j]| (float32, as in :func:`_reduce_common`)."""
+    for j in range(t.shape[0]):
+        t[j] = abs(f[j] + c32 * b[j])
+
+
+@njit(**PASS_JIT_OPTIONS)
+def _wheel_pass(fp: np.ndarray, bp: np.ndarray, fq: np.ndarray, bq: np.ndarray, cp32: float,
+                cq32: float, su32: float, p032: float, q032: float, ml32: float, t: np.ndarray,
+                q: np.ndarray):
+    """dP = fp[j] + cp32 bp[j], dQ = fq[j] + cq32 bq[j] (float32);
+    t[j] = su32 dP (the unloading), q[j] = |q032 + dQ| / max(p032 + dP, ml32) (Q/P)."""
+    for j in range(t.shape[0]):
+        dp = fp[j] + cp32 * bp[j]
+        dq = fq[j] + cq32 * bq[j]
+        t[j] = su32 * dp
+        q[j] = abs(q032 + dq) / max(p032 + dp, ml32)
+
+
+@njit(**PASS_JIT_OPTIONS)
+def _argmax_bits(ti: np.ndarray):
+    """The index of the first maximum of the float32 values whose bits are ti (int32): the
+    largest key (k << 32) | (2^32 - 1 - j), k the bits mapped to an int32 of the same order
+    (k = b ^ ((b >> 31) & 0x7fffffff), -0 and +0 both 0), a vectorised integer max. Returns
+    -1 if the value found is NaN (NaN is never a maximum of :func:`_max_first`)."""
+    best = np.int64(-9223372036854775807) - np.int64(1)
+    for j in range(ti.shape[0]):
+        b = np.int64(ti[j])
+        key = b ^ ((b >> 31) & 0x7FFFFFFF)
+        if key == -1:
+            key = 0
+        v = (key << 32) | (0xFFFFFFFF - j)
+        if v > best:
+            best = v
+    k = 0xFFFFFFFF - (best & 0xFFFFFFFF)
+    if (ti[k] & 0x7FFFFFFF) > 0x7F800000:
+        return -1
+    return k
+
+
 @jit_fast
-def _reduce_common(yF, lev, rows, yb, src, ratio, j0, P0, Q0, n_wheel, min_load, centre,
-                   scale, t, q, acc_f, acc_c, unload, qp):
+def _first_max(t: np.ndarray, nj: int):
+    """(index of the first maximum of t[:nj]): what :func:`_max_first` finds, by
+    :func:`_argmax_bits` (t float32, C-contiguous); :func:`_max_first` itself if that finds
+    NaN."""
+    k = _argmax_bits(t[:nj].view(np.int32))
+    if k < 0:
+        return _max_first(t, nj)[1]
+    return k
+
+
+@jit_fast
+def _reduce_common(yF: np.ndarray, lev: np.ndarray, rows: np.ndarray, yb: np.ndarray,
+                   src: np.ndarray, ratio: np.ndarray, j0: int, P0: np.ndarray, Q0: np.ndarray,
+                   n_wheel: int, min_load: float, centre: bool,
+                   scale: float, t: np.ndarray, q: np.ndarray, acc_f: np.ndarray,
+                   acc_c: np.ndarray, unload: np.ndarray, qp: np.ndarray):
     """Peaks of :func:`_reduce_one` of row r = rows[i] (acc x ``scale``), whose histories over
     the judged samples are yF[lev[r], r, o, :] (the fixed part's, kept from sample j0 on) +
     ratio[l, o] yb[i, src[l, o], j0 + :] (the common input's). ``centre`` False: acc_c[r]
     is NaN.
 
     The largest sample of each history is found on float32 values (t, q: scratch
-    (n_judged,) float32, two arrays; the Q/P divisions vectorise twice as wide), then it
-    and its neighbours are evaluated in float64 for the parabola refinement of
+    (n_judged,) float32, two arrays; :func:`_abs_pass` and :func:`_wheel_pass` compute them
+    in vectorised loops, :func:`_first_max` the first index of the maximum),
+    then it and its neighbours are evaluated in float64 for the parabola refinement of
     :func:`_peak_of`."""
     nj = t.shape[0]
     ml32 = np.float32(min_load)
@@ -1144,10 +1216,8 @@ def _reduce_common(yF, lev, rows, yb, src, ratio, j0, P0, Q0, n_wheel, min_load,
                 continue
             c = ratio[l, o]
             m = src[l, o]
-            c32 = np.float32(c)
-            for j in range(nj):
-                t[j] = abs(yF[l, r, o, j] + c32 * yb[i, m, j0 + j])
-            _b, k = _max_first(t, nj)
+            _abs_pass(yF[l, r, o], yb[i, m, j0:j0 + nj], np.float32(c), t)
+            k = _first_max(t, nj)
             v = abs(_hist(yF, l, r, o, yb, i, m, j0, c, k))
             if 0 < k < nj - 1:
                 v = _vertex(abs(_hist(yF, l, r, o, yb, i, m, j0, c, k - 1)), v,
@@ -1168,24 +1238,17 @@ def _reduce_common(yF, lev, rows, yb, src, ratio, j0, P0, Q0, n_wheel, min_load,
             su = -1.0 / P0[w]
             p0 = P0[w]
             q0 = Q0[w]
-            cp32 = np.float32(cp)
-            cq32 = np.float32(cq)
-            su32 = np.float32(su)
-            p032 = np.float32(p0)
-            q032 = np.float32(q0)
-            for j in range(nj):
-                dp = yF[l, r, op, j] + cp32 * yb[i, mp, j0 + j]
-                dq = yF[l, r, oq, j] + cq32 * yb[i, mq, j0 + j]
-                t[j] = su32 * dp
-                q[j] = abs(q032 + dq) / max(p032 + dp, ml32)
-            _b, k = _max_first(t, nj)
+            _wheel_pass(yF[l, r, op], yb[i, mp, j0:j0 + nj], yF[l, r, oq], yb[i, mq, j0:j0 + nj],
+                        np.float32(cp), np.float32(cq), np.float32(su), np.float32(p0),
+                        np.float32(q0), ml32, t, q)
+            k = _first_max(t, nj)
             u = su * _hist(yF, l, r, op, yb, i, mp, j0, cp, k)
             if 0 < k < nj - 1:
                 u = _vertex(su * _hist(yF, l, r, op, yb, i, mp, j0, cp, k - 1), u,
                             su * _hist(yF, l, r, op, yb, i, mp, j0, cp, k + 1))
             if u > best_u:
                 best_u = u
-            _b, k = _max_first(q, nj)
+            k = _first_max(q, nj)
             v = _qp_at(yF, l, r, op, oq, yb, i, mp, mq, j0, cp, cq, p0, q0, min_load, k)
             if 0 < k < nj - 1:
                 v = _vertex(_qp_at(yF, l, r, op, oq, yb, i, mp, mq, j0, cp, cq, p0, q0, min_load,
@@ -1261,7 +1324,7 @@ class LineEvaluator:
     calls: one instance per thread.
     """
 
-    def __init__(self, fe: "FastEvaluator", levels_kmh, dx_m: float, n_x: int,
+    def __init__(self, fe: "FastEvaluator", levels_kmh: list | np.ndarray | tuple, dx_m: float, n_x: int,
                  judge_from_m: float | None = None, judge_to_m: float | None = None, *,
                  n_rows: int, centre: bool = True) -> None:
         self.fe = fe
@@ -1387,7 +1450,7 @@ class LineEvaluator:
         plan["have"][l] = True
 
     # ------------------------------------------------------------------ evaluation
-    def evaluate(self, level, common_m) -> FastResult:
+    def evaluate(self, level: np.ndarray, common_m: np.ndarray) -> FastResult:
         """Peaks of every row: ``level`` (n_rows,) int speed level of each row, ``common_m``
         (n_rows, n_x) the common vertical profile (m) of each row (any strides)."""
         c = np.asarray(common_m)
@@ -1399,9 +1462,18 @@ class LineEvaluator:
             raise ValueError("common_m contains non-finite values (in float32)")
         return self._finish(lev, plan)
 
-    def evaluate_line(self, level, line_m: np.ndarray, first: int, step: int) -> FastResult:
+    def evaluate_line(self, level: np.ndarray, line_m: np.ndarray, first: int, step: int) -> FastResult:
         """:meth:`evaluate` with row r = line_m[first + r step : first + r step + n_x] of one
         array (float64, 1-D): the windows of a line, without a view per call."""
+        out = self.peaks_line(level, line_m, first, step)
+        return FastResult(car_body_acc_front=out[0], car_body_acc_centre=out[1],
+                          wheel_unloading=out[2], derailment_coefficient=out[3],
+                          contact_lost=self.fe._contact_lost(out[2]))
+
+    def peaks_line(self, level: np.ndarray, line_m: np.ndarray, first: int, step: int) -> np.ndarray:
+        """:meth:`evaluate_line`'s peaks as one new (4, n_rows) float64 array: car-body
+        acceleration front and centre (m/s^2), wheel unloading and Q/P (-) (the contact-loss
+        flags are ``fe.contact_loss_unloading`` < row 2)."""
         if not (type(line_m) is np.ndarray and line_m.ndim == 1 and line_m.dtype == np.float64):
             raise ValueError("line_m must be a 1-D float64 array")
         first, step = int(first), int(step)
@@ -1411,9 +1483,9 @@ class LineEvaluator:
         lev, plan = self._start(level)
         if not _cast_line(line_m, first, step, self.n_x, plan["buf"], plan["a"], plan["b"]):
             raise ValueError("line_m contains non-finite values (in float32)")
-        return self._finish(lev, plan)
+        return self._peaks(lev, plan)
 
-    def _start(self, level) -> tuple[np.ndarray, dict]:
+    def _start(self, level: np.ndarray) -> tuple[np.ndarray, dict]:
         lev = level
         if not (type(lev) is np.ndarray and lev.dtype == np.int64 and lev.shape == (self.n_rows,)):
             lev = np.asarray(level)
@@ -1432,8 +1504,14 @@ class LineEvaluator:
         return lev, (plan if plan is not None else self._plan(n))
 
     def _finish(self, lev: np.ndarray, plan: dict) -> FastResult:
-        ns = self.n_rows
-        out = np.empty((4, ns))
+        out = self._peaks(lev, plan)
+        return FastResult(car_body_acc_front=out[0], car_body_acc_centre=out[1],
+                          wheel_unloading=out[2], derailment_coefficient=out[3],
+                          contact_lost=self.fe._contact_lost(out[2]))
+
+    def _peaks(self, lev: np.ndarray, plan: dict) -> np.ndarray:
+        """The (4, n_rows) peaks of the rows cast into ``plan["buf"]``."""
+        out = np.empty((4, self.n_rows))
         acc_f, acc_c, unload, qp = out
         Uc = _rfft_rows(plan["buf"], plan["U"])
         l = _need_fill(self._present, plan["have"])
@@ -1454,9 +1532,7 @@ class LineEvaluator:
             _reduce_common(g["yF"], lev, rows, yb, g["src"], g["ratio"], g["j0"], g["P0"],
                            g["Q0"], self.fe._P0.size, g["min_load"], self.centre, g["scale"],
                            g["t"], g["q"], acc_f, acc_c, unload, qp)
-        return FastResult(car_body_acc_front=acc_f, car_body_acc_centre=acc_c,
-                          wheel_unloading=unload, derailment_coefficient=qp,
-                          contact_lost=self.fe._contact_lost(unload))
+        return out
 
 
 @functools.lru_cache(maxsize=8)
@@ -1465,7 +1541,8 @@ def evaluator_for(params: ModelParams) -> FastEvaluator:
     return FastEvaluator(params)
 
 
-def fast_indices(speed_kmh: float, settlement=None, irregularity=None, seed: int | None = None,
+def fast_indices(speed_kmh: float, settlement: SettlementProfile | None = None,
+                 irregularity: Any = None, seed: int | None = None,
                  params: ModelParams | None = None) -> FastResult:
     """The fast evaluator on exactly the excitation :func:`solver.simulate.simulate` builds
     (same run geometry, rail-on-fasteners deformation, irregularity sample and taper:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,6 +44,11 @@ from .simulate import (
 )
 from .sweeps.parallel import blas_threads, run_tasks
 from .validation import check_range
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["FullEvaluator", "RowTask", "RunTask", "evaluate_row", "evaluate_run"]
 
@@ -111,7 +117,7 @@ def evaluate_run(task: RunTask) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
             np.asarray([j.contact_lost for j in judged], bool))
 
 
-def _rows(name: str, value, shape: tuple[int, ...] | None) -> np.ndarray:
+def _rows(name: str, value: ArrayLike, shape: tuple[int, ...] | None) -> np.ndarray:
     a = _section_rows(name, value)
     if shape is not None and a.shape != shape:
         raise ValueError(f"profile shapes differ: {name} has shape {a.shape}, "
@@ -143,7 +149,7 @@ class FullEvaluator:
         self.mode = mode
         self.executor = executor
 
-    def evaluate_rows(self, speeds_kmh, dx_m: float, profiles_m: np.ndarray, *,
+    def evaluate_rows(self, speeds_kmh: ArrayLike, dx_m: float, profiles_m: np.ndarray, *,
                       judge_from_m: float | None = None,
                       judge_to_m: float | None = None) -> FastResult:
         """Rows at their own speeds, as :meth:`solver.fast.FastEvaluator.evaluate_rows`:
@@ -152,8 +158,8 @@ class FullEvaluator:
         u = np.asarray(u, float)
         return self._run(speeds, dx_m, u[:, 0], u[:, 1], u[:, 2], u[:, 3], judge_from_m, judge_to_m)
 
-    def evaluate_runs(self, speeds_kmh, dx_m: float, profiles_m, judge_ranges_m
-                      ) -> list[FastResult]:
+    def evaluate_runs(self, speeds_kmh: ArrayLike, dx_m: float, profiles_m: Sequence[ArrayLike] | np.ndarray,
+                      judge_ranges_m: Sequence[ArrayLike] | np.ndarray) -> list[FastResult]:
         """Runs of sections, each ONE full-solver run at its speed judged over several
         ranges, as :meth:`solver.fast.FastEvaluator.evaluate_runs`: ``speeds_kmh`` (n_runs,),
         ``profiles_m[r]`` (4, n_x_r) vertical left/right, lateral left/right (m),
@@ -201,8 +207,9 @@ class FullEvaluator:
         return self._run(speeds, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
                          lateral_right_m, judge_from_m, judge_to_m)
 
-    def _run(self, speeds: np.ndarray, dx_m: float, vertical_left_m, vertical_right_m,
-             lateral_left_m, lateral_right_m, judge_from_m, judge_to_m) -> FastResult:
+    def _run(self, speeds: np.ndarray, dx_m: float, vertical_left_m: np.ndarray, vertical_right_m: np.ndarray,
+             lateral_left_m: np.ndarray | None, lateral_right_m: np.ndarray | None,
+             judge_from_m: float | None, judge_to_m: float | None) -> FastResult:
         """Check every input, then run one task per row (row i at speeds[i])."""
         for v in np.unique(speeds):
             check_range("speed_kmh", float(v), *SPEED_RANGE_KMH)

@@ -11,12 +11,15 @@ Report raw peaks alongside filtered ones (callers use `peak_abs` on both).
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from scipy import signal as _sig
 
 from .validation import check_positive as _positive
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "CAR_BODY_ACC_LIMIT_M_S2",
@@ -100,7 +103,7 @@ _SPERLING_C = 0.896
 _M_S2_TO_CM_S2 = 100.0
 
 
-def _finite_array(name: str, x, min_ndim: int = 0) -> np.ndarray:
+def _finite_array(name: str, x: ArrayLike, min_ndim: int = 0) -> np.ndarray:
     try:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
@@ -125,7 +128,7 @@ def _out(a: np.ndarray):
 
 
 # --- filtering ----------------------------------------------------------------------------
-def lowpass_gain(f_hz, cutoff_hz: float, order: int | None = None) -> np.ndarray | np.generic:
+def lowpass_gain(f_hz: ArrayLike, cutoff_hz: float, order: int | None = None) -> np.ndarray | np.generic:
     """Magnitude response of :func:`lowpass`: |H(f)|^2 = 1 / (1 + (f / f_c)^(2 n)), the
     Butterworth prototype of order n (default :data:`FILTER_ORDER`) applied forward and
     backward (zero phase), f in Hz (vectorised). 0.5 at the cut-off. The digital filter
@@ -138,7 +141,7 @@ def lowpass_gain(f_hz, cutoff_hz: float, order: int | None = None) -> np.ndarray
     return _out(np.asarray(1.0 / (1.0 + (f / fc) ** (2 * n)), dtype=float))
 
 
-def lowpass(signal, fs_hz: float, cutoff_hz: float, order: int | None = None) -> np.ndarray:
+def lowpass(signal: ArrayLike, fs_hz: float, cutoff_hz: float, order: int | None = None) -> np.ndarray:
     """Zero-phase Butterworth low-pass along the last axis (butter(output='sos') + sosfiltfilt),
     of order ``order`` (default :data:`FILTER_ORDER`).
 
@@ -169,7 +172,7 @@ def lowpass(signal, fs_hz: float, cutoff_hz: float, order: int | None = None) ->
 
 
 # --- Sperling -----------------------------------------------------------------------------
-def sperling_weight(f, direction: str = "vertical") -> np.ndarray | np.generic:
+def sperling_weight(f: ArrayLike, direction: str = "vertical") -> np.ndarray | np.generic:
     """Sperling frequency weighting F(f), f in Hz (>= 0), vectorised.
 
     vertical: 0.325 f^2 (f <= 5.9), 400/f^2 (5.9 < f <= 20), 1 (f > 20);
@@ -191,7 +194,7 @@ def sperling_weight(f, direction: str = "vertical") -> np.ndarray | np.generic:
     return _out(np.asarray(F, dtype=float))
 
 
-def sperling_single(a_m_s2, f_hz, direction: str = "vertical") -> np.ndarray | np.generic:
+def sperling_single(a_m_s2: ArrayLike, f_hz: ArrayLike, direction: str = "vertical") -> np.ndarray | np.generic:
     """Sperling index of one harmonic: W = 0.896 (a^3 F(f)/f)^0.1, a = amplitude in cm/s^2.
 
     a_m_s2: acceleration amplitude (m/s^2, sign ignored); f_hz > 0. Vectorised (broadcast).
@@ -204,7 +207,7 @@ def sperling_single(a_m_s2, f_hz, direction: str = "vertical") -> np.ndarray | n
     return _out(np.asarray(_SPERLING_C * (a**3 * F / f) ** 0.1, dtype=float))
 
 
-def sperling_index(acc_m_s2, fs_hz: float, direction: str = "vertical") -> np.ndarray | np.generic:
+def sperling_index(acc_m_s2: ArrayLike, fs_hz: float, direction: str = "vertical") -> np.ndarray | np.generic:
     """Sperling index of an acceleration record (m/s^2) sampled at fs_hz, along the last axis.
 
     De-mean, real FFT X_i (N samples); amplitudes A_i = 2|X_i|/N at f_i = i fs/N > 0 (|X_i|/N for
@@ -234,7 +237,7 @@ def sperling_index(acc_m_s2, fs_hz: float, direction: str = "vertical") -> np.nd
 
 
 # --- safety indices -----------------------------------------------------------------------
-def contact_lost(P_N) -> np.ndarray | np.generic:
+def contact_lost(P_N: ArrayLike) -> np.ndarray | np.generic:
     """True where a wheel has lost contact: P < :data:`CONTACT_LOSS_LOAD_N` (elementwise).
 
     The one definition of contact loss, for the full solver (its wheel loads low-passed at
@@ -258,7 +261,7 @@ def contact_lost(P_N) -> np.ndarray | np.generic:
     return _out(np.asarray(P < CONTACT_LOSS_LOAD_N))
 
 
-def contact_loss_unloading(P_static_N) -> np.ndarray | np.generic:
+def contact_loss_unloading(P_static_N: ArrayLike) -> np.ndarray | np.generic:
     """The wheel unloading rate above which contact is lost (:func:`contact_lost`):
     1 - CONTACT_LOSS_LOAD_N / P_s, elementwise, P_static_N > 0 (N).
 
@@ -272,7 +275,7 @@ def contact_loss_unloading(P_static_N) -> np.ndarray | np.generic:
     return _out(np.asarray(1.0 - CONTACT_LOSS_LOAD_N / Ps, dtype=float))
 
 
-def wheel_unloading_rate(P_N, P_static_N) -> np.ndarray | np.generic:
+def wheel_unloading_rate(P_N: ArrayLike, P_static_N: ArrayLike) -> np.ndarray | np.generic:
     """Wheel unloading rate dP/P_s = (P_s - P)/P_s, elementwise (broadcast).
 
     Positive = unloaded; 1 = contact lost (P = 0). P_static_N must be > 0. Not clipped: a
@@ -293,7 +296,8 @@ class DerailmentCoefficient(NamedTuple):
     contact_lost: np.ndarray
 
 
-def derailment_coefficient(Q_N, P_N, min_load_N: float = DEFAULT_MIN_LOAD_N) -> DerailmentCoefficient:
+def derailment_coefficient(Q_N: ArrayLike, P_N: ArrayLike,
+                           min_load_N: float = DEFAULT_MIN_LOAD_N) -> DerailmentCoefficient:
     """Nadal derailment coefficient Q/P, never NaN or inf.
 
     ratio = |Q| / max(P, min_load_N) elementwise (broadcast); contact_lost = P < min_load_N
@@ -314,7 +318,7 @@ def derailment_coefficient(Q_N, P_N, min_load_N: float = DEFAULT_MIN_LOAD_N) -> 
     return DerailmentCoefficient(_out(np.asarray(ratio, dtype=float)), _out(np.asarray(lost)))
 
 
-def peak_abs(x, axis: int = -1) -> np.ndarray | np.generic:
+def peak_abs(x: ArrayLike, axis: int = -1) -> np.ndarray | np.generic:
     """max |x| along `axis` (x finite, non-empty along axis)."""
     a = _finite_array("x", x, min_ndim=1)
     try:

@@ -32,6 +32,7 @@ import scipy.fft as sfft
 from scipy import integrate
 
 from .atomic_io import atomic_write_text
+from .config import jit
 from .validation import check_positive as _check_positive
 
 __all__ = [
@@ -71,7 +72,7 @@ _BLOCK_POINTS = 256  # points per block in the block-matrix series evaluation
 _MAX_CHUNK_ELEMS = 4_000_000  # bound on the (terms x blocks) working arrays
 
 
-def _as_frequency(W) -> np.ndarray:
+def _as_frequency(W: float | list | np.ndarray) -> np.ndarray:
     w = np.asarray(W, dtype=float)
     if not np.all(np.isfinite(w)) or np.any(w < 0.0):
         raise ValueError(f"W={W!r} is out of range: must be finite and >= 0 rad/m")
@@ -118,29 +119,29 @@ class GermanSpectrum:
         w2 = w * w
         return self.Wc**2 / ((w2 + self.Wr**2) * (w2 + self.Wc**2))
 
-    def vertical(self, W) -> np.ndarray | np.generic:
+    def vertical(self, W: float | np.ndarray) -> np.ndarray | np.generic:
         """S_v(W) = A_v Wc^2 / ((W^2+Wr^2)(W^2+Wc^2)), m^2/(rad/m)."""
         w = _as_frequency(W)
         return _out(self.A_v * self._base(w))
 
-    def alignment(self, W) -> np.ndarray | np.generic:
+    def alignment(self, W: float | np.ndarray) -> np.ndarray | np.generic:
         """S_a(W) = A_a Wc^2 / ((W^2+Wr^2)(W^2+Wc^2)), m^2/(rad/m)."""
         w = _as_frequency(W)
         return _out(self.A_a * self._base(w))
 
-    def cross_level(self, W) -> np.ndarray | np.generic:
+    def cross_level(self, W: float | np.ndarray) -> np.ndarray | np.generic:
         """Angle spectrum S_c(W) = (A_v/b^2) Wc^2 W^2 / ((W^2+Wr^2)(W^2+Wc^2)(W^2+Ws^2)), rad^2/(rad/m)."""
         w = _as_frequency(W)
         w2 = w * w
         return _out((self.A_v / self.b**2) * self._base(w) * w2 / (w2 + self.Ws**2))
 
-    def gauge(self, W) -> np.ndarray | np.generic:
+    def gauge(self, W: float | list | np.ndarray) -> np.ndarray | np.generic:
         """S_g(W) = A_g Wc^2 W^2 / ((W^2+Wr^2)(W^2+Wc^2)(W^2+Ws^2)), m^2/(rad/m)."""
         w = _as_frequency(W)
         w2 = w * w
         return _out(self.A_g * self._base(w) * w2 / (w2 + self.Ws**2))
 
-    def psd(self, component: str, W) -> np.ndarray | np.generic:
+    def psd(self, component: str, W: float | np.ndarray) -> np.ndarray | np.generic:
         """Dispatch to one of `vertical`, `cross_level`, `alignment`, `gauge`."""
         comp = _check_component(component)
         return getattr(self, comp)(W)
@@ -183,7 +184,7 @@ def _check_component(component: str) -> str:
     return comp
 
 
-def _resolve_spectrum(level_or_spectrum, name: str = "level_or_spectrum") -> GermanSpectrum:
+def _resolve_spectrum(level_or_spectrum: str | GermanSpectrum, name: str = "level_or_spectrum") -> GermanSpectrum:
     if isinstance(level_or_spectrum, GermanSpectrum):
         return level_or_spectrum
     if isinstance(level_or_spectrum, str):
@@ -194,7 +195,7 @@ def _resolve_spectrum(level_or_spectrum, name: str = "level_or_spectrum") -> Ger
     )
 
 
-def _check_band(wavelength_min_m, wavelength_max_m) -> tuple[float, float]:
+def _check_band(wavelength_min_m: float, wavelength_max_m: float) -> tuple[float, float]:
     lmin = _check_positive("wavelength_min_m", wavelength_min_m)
     lmax = _check_positive("wavelength_max_m", wavelength_max_m)
     if lmax <= lmin:
@@ -255,7 +256,7 @@ class IrregularityProfile:
 
     # -- constructors
     @classmethod
-    def zeros(cls, x_m, b_m: float = B_HALF_GAUGE_M) -> "IrregularityProfile":
+    def zeros(cls, x_m: list | np.ndarray, b_m: float = B_HALF_GAUGE_M) -> "IrregularityProfile":
         """A perfect track (all irregularities zero) at positions x_m."""
         x = np.asarray(x_m, dtype=float)
         z = np.zeros(x.shape)
@@ -303,7 +304,7 @@ class IrregularityProfile:
             )
         return np.clip(x, lo, hi)
 
-    def interpolate(self, x) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def interpolate(self, x: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Linear interpolation at arbitrary positions x (any shape, inside the range).
 
         Returns (left_vertical, right_vertical, left_lateral, right_lateral) in m.
@@ -315,7 +316,7 @@ class IrregularityProfile:
         )
         return out  # type: ignore[return-value]
 
-    def resample(self, x_new) -> "IrregularityProfile":
+    def resample(self, x_new: list) -> "IrregularityProfile":
         """New profile linearly interpolated at x_new (1D, strictly increasing, inside range)."""
         x = np.asarray(x_new, dtype=float)
         if x.ndim != 1:
@@ -354,7 +355,8 @@ def _series_uniform(
     return out[:, :n_pts]
 
 
-def _check_sample_args(length_m, dx_m, wavelength_min_m, wavelength_max_m, x0_m, rng):
+def _check_sample_args(length_m: float, dx_m: float, wavelength_min_m: float,
+                       wavelength_max_m: float, x0_m: float, rng: np.random.Generator):
     """Checked (length, dx, lmin, lmax, x0) of a random sample (shared by both samplers)."""
     length = _check_positive("length_m", length_m)
     dx = _check_positive("dx_m", dx_m)
@@ -475,9 +477,23 @@ def sample_german_fft(
     phases = rng.uniform(0.0, 2.0 * math.pi, size=(len(COMPONENTS), g.W.size))
     C = np.zeros((len(COMPONENTS), g.M // 2 + 1), complex)
     # irfft(C)[j] = (2/M) Re sum_k C_k e^{2 pi i k j / M} for 0 < k < M/2
-    C[:, g.k0:g.k1 + 1] = g.half_M_amp * np.exp(1j * (phases + g.W_x0))
+    _band_spectrum(g.half_M_amp, phases, g.W_x0, g.k0, C)
     eta = sfft.irfft(C, n=g.M, axis=1)[:, :g.n_pts]
     return _rails(g.x.copy(), eta, spec, checked=g.x_increasing)
+
+
+@jit
+def _band_spectrum(amp: np.ndarray, phases: np.ndarray, w_x0: np.ndarray, k0: int, C: np.ndarray):
+    """C[c, k0 + k] = amp[c, k] e^{i theta}, theta = phases[c, k] + w_x0[k]: numpy's
+    ``amp * np.exp(1j * theta)``, whose complex exponential of +-0 + i theta is cexp's
+    (cos theta, sin theta) from the C library and whose product by the real amp is
+    (amp cos theta, amp sin theta) (the cross terms are +-0): the same numbers, without the
+    complex temporaries (tests/test_env_step_speed_kernels.py)."""
+    for c in range(amp.shape[0]):
+        for k in range(amp.shape[1]):
+            th = phases[c, k] + w_x0[k]
+            a = amp[c, k]
+            C[c, k0 + k] = complex(a * math.cos(th), a * math.sin(th))
 
 
 @dataclass(frozen=True)
@@ -568,7 +584,7 @@ def _column_map(header: list[str], path: str, line: int) -> dict[str, tuple[int,
     return found
 
 
-def read_irregularity_csv(path, b_m: float = B_HALF_GAUGE_M) -> IrregularityProfile:
+def read_irregularity_csv(path: str | os.PathLike, b_m: float = B_HALF_GAUGE_M) -> IrregularityProfile:
     """Read a measured irregularity CSV (comma-separated, header row required).
 
     Columns (any order): distance_m, left_vertical_m, right_vertical_m, left_lateral_m,
@@ -627,7 +643,7 @@ def read_irregularity_csv(path, b_m: float = B_HALF_GAUGE_M) -> IrregularityProf
     return IrregularityProfile(x, *(out[c] for c in _PROFILE_FIELDS), b_m=b_m)
 
 
-def write_irregularity_csv(path, profile: IrregularityProfile) -> None:
+def write_irregularity_csv(path: str | os.PathLike, profile: IrregularityProfile) -> None:
     """Write `profile` as CSV in metres (columns CSV_COLUMNS), atomically (temp file + os.replace)."""
     if not isinstance(profile, IrregularityProfile):
         raise ValueError(f"profile={type(profile).__name__} is out of range: must be an IrregularityProfile")

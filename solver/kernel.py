@@ -171,7 +171,8 @@ def pack(cls: type[_T], **values: Any) -> _T:
 
 # --------------------------------------------------------------------------- building blocks
 @jit
-def zhai_step(x, v, a, a_prev, dt, psi, phi) -> None:
+def zhai_step(x: np.ndarray, v: np.ndarray, a: np.ndarray, a_prev: np.ndarray, dt: float, psi: float,
+              phi: float) -> None:
     """One step of Zhai's method on flat arrays: x, v advanced in place from the accelerations
     a (of this step) and a_prev (of the previous one), then a_prev = a."""
     dt2 = dt * dt
@@ -182,7 +183,7 @@ def zhai_step(x, v, a, a_prev, dt, psi, phi) -> None:
 
 
 @jit
-def zhai_parameters(step) -> tuple[float, float]:
+def zhai_parameters(step: int) -> tuple[float, float]:
     """(psi, phi) of step ``step``: 0, 0 on the first (a single-step start), 1/2, 1/2 after."""
     if step == 0:
         return 0.0, 0.0
@@ -190,7 +191,7 @@ def zhai_parameters(step) -> tuple[float, float]:
 
 
 @jit
-def shapes_at(basis, length, n_harm, x, out) -> None:
+def shapes_at(basis: int, length: float, n_harm: int, x: float, out: np.ndarray) -> None:
     """phi_a(x) for every mode by the recurrence cos((k+1)t) = cos kt cos t - sin kt sin t."""
     if basis == 0:
         t = 2.0 * np.pi * x / length
@@ -219,7 +220,7 @@ def shapes_at(basis, length, n_harm, x, out) -> None:
 
 
 @jit
-def interp_profile(arr, x0, dx, x) -> tuple[float, float]:
+def interp_profile(arr: np.ndarray, x0: float, dx: float, x: float) -> tuple[float, float]:
     """Linear interpolation of an evenly sampled profile and its slope; zero outside."""
     u = (x - x0) / dx
     i = int(np.floor(u))
@@ -231,7 +232,7 @@ def interp_profile(arr, x0, dx, x) -> tuple[float, float]:
 
 
 @jit
-def csr_matvec(indptr, indices, data, x, out) -> None:
+def csr_matvec(indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
     """out = A x for A in CSR form."""
     for i in range(indptr.shape[0] - 1):
         s = 0.0
@@ -241,8 +242,10 @@ def csr_matvec(indptr, indices, data, x, out) -> None:
 
 
 @jit
-def wheel_forces(z_rail, y_rail, eta_z, eta_y, deta_y, xv, vv, ws_dof, cpar,
-                 speed, lateral, P_out, Q_out, Fx_out) -> tuple[int, int]:
+def wheel_forces(z_rail: np.ndarray, y_rail: np.ndarray, eta_z: np.ndarray, eta_y: np.ndarray,
+                 deta_y: np.ndarray, xv: np.ndarray, vv: np.ndarray, ws_dof: np.ndarray, cpar: np.ndarray,
+                 speed: float, lateral: bool, P_out: np.ndarray, Q_out: np.ndarray,
+                 Fx_out: np.ndarray) -> tuple[int, int]:
     """Contact forces at every wheel (see module docstring). Arrays (n_ws, 2), side 0 = left.
     Returns (wheels without contact, wheels with saturated creep)."""
     G = cpar[C_G]
@@ -300,8 +303,10 @@ def wheel_forces(z_rail, y_rail, eta_z, eta_y, deta_y, xv, vv, ws_dof, cpar,
 
 
 @jit
-def rail_under_wheels(t, x_front0, speed, ws_x, lateral, basis, length, n_harm, track_offset,
-                      hr, qz, qy, qt, phi, z_rail, y_rail) -> None:
+def rail_under_wheels(t: float, x_front0: float, speed: float, ws_x: np.ndarray, lateral: bool, basis: int,
+                      length: float, n_harm: int, track_offset: float, hr: float, qz: np.ndarray,
+                      qy: np.ndarray, qt: np.ndarray, phi: np.ndarray, z_rail: np.ndarray,
+                      y_rail: np.ndarray) -> None:
     """At time t (flexible track): shapes under every wheelset (phi (n_ws, n_m)) and the rail
     displacement under each wheel (z_rail, y_rail (n_ws, 2), side 0 left; lateral = rail +
     rail-head height hr x torsion, with ``lateral`` only)."""
@@ -331,8 +336,10 @@ def rail_under_wheels(t, x_front0, speed, ws_x, lateral, basis, length, n_harm, 
 
 
 @jit
-def excitation_under_wheels(t, x_front0, speed, ws_x, x0, dx, eta_zl, eta_zr, eta_yl, eta_yr,
-                            eta_z, eta_y, deta_y) -> None:
+def excitation_under_wheels(t: float, x_front0: float, speed: float, ws_x: np.ndarray, x0: float, dx: float,
+                            eta_zl: np.ndarray, eta_zr: np.ndarray, eta_yl: np.ndarray,
+                            eta_yr: np.ndarray, eta_z: np.ndarray, eta_y: np.ndarray,
+                            deta_y: np.ndarray) -> None:
     """At time t: excitation under each wheel and its lateral slope (eta_z, eta_y, deta_y
     (n_ws, 2), side 0 left) from the profiles sampled at x0 + dx i."""
     for w in range(ws_x.shape[0]):
@@ -350,7 +357,9 @@ def excitation_under_wheels(t, x_front0, speed, ws_x, x0, dx, eta_zl, eta_zr, et
 
 
 @jit
-def vehicle_accelerations(f_grav, minv, active, ws_dof, r0, b, P, Q, Fx, kx, cv, gen, av) -> None:
+def vehicle_accelerations(f_grav: np.ndarray, minv: np.ndarray, active: np.ndarray, ws_dof: np.ndarray,
+                          r0: float, b: float, P: np.ndarray, Q: np.ndarray, Fx: np.ndarray,
+                          kx: np.ndarray, cv: np.ndarray, gen: np.ndarray, av: np.ndarray) -> None:
     """av = M^-1 (F_g - K x - C v + wheel forces) on the active DOFs, zero on the others;
     kx = K x, cv = C v; wheel forces P, Q, Fx (n_ws, 2) at the contact points (0, s b, r0) of
     each wheelset."""
@@ -366,7 +375,8 @@ def vehicle_accelerations(f_grav, minv, active, ws_dof, r0, b, P, Q, Fx, kx, cv,
 
 
 @jit
-def modal_wheel_loads(length, phi, P, Q, fz, fy) -> None:
+def modal_wheel_loads(length: float, phi: np.ndarray, P: np.ndarray, Q: np.ndarray, fz: np.ndarray,
+                      fy: np.ndarray) -> None:
     """Modal loads (2/L) sum_w F_w phi_a(x_w) of the wheel loads on the rails: vertical P
     (fz, downward) and lateral -Q (fy, the reaction of the wheel's lateral force); (n_m, 2)."""
     n_m = fz.shape[0]
@@ -390,7 +400,8 @@ def modal_wheel_loads(length, phi, P, Q, fz, fy) -> None:
 
 
 @jit
-def vertical_track_accelerations(kz, cz, mz_inv, dyn, fz, qz, vqz, aqz) -> None:
+def vertical_track_accelerations(kz: np.ndarray, cz: np.ndarray, mz_inv: np.ndarray, dyn: np.ndarray,
+                                 fz: np.ndarray, qz: np.ndarray, vqz: np.ndarray, aqz: np.ndarray) -> None:
     """aqz of every dynamic layer (zero on the quasi-static ones), loads fz on layers 0, 1."""
     nz = kz.shape[1]
     for a in range(kz.shape[0]):
@@ -407,8 +418,10 @@ def vertical_track_accelerations(kz, cz, mz_inv, dyn, fz, qz, vqz, aqz) -> None:
 
 
 @jit
-def lateral_track_accelerations(ky, cy, my_inv, kt, ct, mt_inv, hr, fy, qy, vqy, qt, vqt,
-                                aqy, aqt) -> None:
+def lateral_track_accelerations(ky: np.ndarray, cy: np.ndarray, my_inv: np.ndarray, kt: np.ndarray,
+                                ct: np.ndarray, mt_inv: np.ndarray, hr: float, fy: np.ndarray,
+                                qy: np.ndarray, vqy: np.ndarray, qt: np.ndarray, vqt: np.ndarray,
+                                aqy: np.ndarray, aqt: np.ndarray) -> None:
     """Lateral bending (aqy) and torsion (aqt, the load fy acting hr above the shear centre)
     of each rail."""
     for a in range(ky.shape[0]):
@@ -418,7 +431,7 @@ def lateral_track_accelerations(ky, cy, my_inv, kt, ct, mt_inv, hr, fy, qy, vqy,
 
 
 @jit
-def quasi_static_layers(dyn, smap, qz, vqz) -> None:
+def quasi_static_layers(dyn: np.ndarray, smap: np.ndarray, qz: np.ndarray, vqz: np.ndarray) -> None:
     """q_S = smap q_D (and the same for the rates) on every quasi-static layer."""
     nz = qz.shape[1]
     for a in range(qz.shape[0]):
@@ -435,8 +448,10 @@ def quasi_static_layers(dyn, smap, qz, vqz) -> None:
 
 
 @jit
-def record_sample(i, t, x_front, body_start, d2, av, P, Q, eta_z, eta_y, z_rail, rec_t,
-                  rec_x, rec_body, rec_P, rec_Q, rec_eta, rec_zrail) -> None:
+def record_sample(i: int, t: float, x_front: float, body_start: np.ndarray, d2: float, av: np.ndarray,
+                  P: np.ndarray, Q: np.ndarray, eta_z: np.ndarray, eta_y: np.ndarray, z_rail: np.ndarray,
+                  rec_t: np.ndarray, rec_x: np.ndarray, rec_body: np.ndarray, rec_P: np.ndarray,
+                  rec_Q: np.ndarray, rec_eta: np.ndarray, rec_zrail: np.ndarray) -> None:
     """Row i of the outputs (the accelerations of this step belong to the state of this step)."""
     rec_t[i] = t
     rec_x[i] = x_front
@@ -460,7 +475,7 @@ def record_sample(i, t, x_front, body_start, d2, av, P, Q, eta_z, eta_y, z_rail,
 
 
 @jit
-def diverged(xv, vv, flexible, qz) -> bool:
+def diverged(xv: np.ndarray, vv: np.ndarray, flexible: bool, qz: np.ndarray) -> bool:
     """Non-finite or runaway state: a vehicle DOF at |x| >= 10 m or rad or |v| >= 100 m/s or
     rad/s (far beyond any settlement the model takes, reached within steps by an unstable
     integration), or (flexible track) a left-rail mode at |q| >= 1 m."""
@@ -475,7 +490,7 @@ def diverged(xv, vv, flexible, qz) -> bool:
 
 
 @jit
-def scratch_arrays(n_v, n_ws, n_m, nz) -> tuple[np.ndarray, ...]:
+def scratch_arrays(n_v: int, n_ws: int, n_m: int, nz: int) -> tuple[np.ndarray, ...]:
     """Zeroed work arrays of one run: vehicle accelerations (this and the previous step), K x,
     C v, generalised forces (n_v,); vertical modal accelerations (n_m, nz, two); lateral and
     torsional ones (n_m, 2, two each); modal loads fz, fy (n_m, 2); shapes under the wheelsets
@@ -491,7 +506,8 @@ def scratch_arrays(n_v, n_ws, n_m, nz) -> tuple[np.ndarray, ...]:
 
 # --------------------------------------------------------------------------- the kernel
 @jit
-def simulate_kernel(veh, cpar, trk, exc, run, st, rec) -> tuple[int, int]:
+def simulate_kernel(veh: VehicleArrays, cpar: np.ndarray, trk: TrackArrays, exc: ExcitationArrays,
+                    run: RunControl, st: KernelState, rec: Recorder) -> tuple[int, int]:
     """Integrate the coupled system for ``run.n_steps`` steps; returns (status, steps_done).
 
     Groups: see :class:`VehicleArrays`, :class:`TrackArrays`, :class:`ExcitationArrays`,

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg
@@ -52,6 +53,9 @@ import scipy.linalg
 from .settlement import SettlementProfile, sample_on_grid
 from .validation import check_finite as _check_finite
 from .validation import check_positive as _check_positive
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "DEFAULT_RAIL_EI_NM2",
@@ -77,7 +81,7 @@ MARGIN_DECAY_LENGTHS = 10.0
 
 
 # --------------------------------------------------------------------------- validation
-def validate_grid(x_m, settlement_z_m) -> tuple[np.ndarray, np.ndarray, float]:
+def validate_grid(x_m: ArrayLike, settlement_z_m: ArrayLike) -> tuple[np.ndarray, np.ndarray, float]:
     """Check an evenly spaced grid and its settlement samples; return (x, z, dx).
 
     x_m: 1-D, >= 2 points, finite, strictly increasing, spacing constant to 1e-6 relative.
@@ -225,7 +229,7 @@ class RailDeformation:
 
 
 # --------------------------------------------------------------------------- closed forms
-def simply_supported_influence(x_eval_m, x_load_m, length_m: float, EI_Nm2: float) -> np.ndarray:
+def simply_supported_influence(x_eval_m: ArrayLike, x_load_m: ArrayLike, length_m: float, EI_Nm2: float) -> np.ndarray:
     """R[i, j] (m/N): deflection at x_eval[i] of a simply supported beam of length l under a unit
     load at x_load[j] (coordinates measured from the left support, 0 <= x <= l).
 
@@ -277,7 +281,7 @@ def _hermite_eval(nodes: np.ndarray, w: np.ndarray, t: np.ndarray, xq: np.ndarra
     )
 
 
-def winkler_green(u_m, beta_per_m: float, k_N_m2: float) -> np.ndarray:
+def winkler_green(u_m: ArrayLike, beta_per_m: float, k_N_m2: float) -> np.ndarray:
     """Hetenyi: deflection (m/N) of an infinite beam on a Winkler bed at distance u from a unit
     load, G(u) = beta/(2k) exp(-beta|u|)(cos beta u + sin beta|u|)."""
     bu = beta_per_m * np.abs(np.asarray(u_m, dtype=float))
@@ -289,7 +293,7 @@ def _d_term(u: np.ndarray, beta: float, k: float) -> np.ndarray:
     return np.exp(-bu) * (np.cos(bu) - np.sin(bu)) / (4.0 * k * beta)
 
 
-def winkler_hat_kernel(u_m, dx_m: float, beta_per_m: float, k_N_m2: float) -> np.ndarray:
+def winkler_hat_kernel(u_m: ArrayLike, dx_m: float, beta_per_m: float, k_N_m2: float) -> np.ndarray:
     """K(u) = (G * hat)(u) (m/N per m): response of the infinite Winkler beam at distance u
     to a unit hat-shaped distributed load of half-width dx (peak 1 N/m),
     K(u) = hat(u)/k + [D(u+dx) - 2 D(u) + D(u-dx)]/dx, D(u) = e^(-beta|u|)(cos beta u - sin beta|u|)/(4 k beta).
@@ -347,8 +351,8 @@ def _mortar_response_on_grid(dx: float, z: np.ndarray, beta: float, km: float) -
 
 # --------------------------------------------------------------------------- public solver
 def rail_profile_from_settlement(
-    x_m,
-    settlement_z_m,
+    x_m: ArrayLike,
+    settlement_z_m: ArrayLike,
     *,
     rail_EI_Nm2: float = DEFAULT_RAIL_EI_NM2,
     fastener_stiffness_N_m: float = 60e6,
@@ -412,7 +416,7 @@ def rail_profile_from_settlement(
     )
 
 
-def rail_profile_for(profile: SettlementProfile, x_m, **stack) -> RailDeformation:
+def rail_profile_for(profile: SettlementProfile, x_m: ArrayLike, **stack) -> RailDeformation:
     """rail_profile_from_settlement(x_m, profile(x_m), **stack) for a SettlementProfile."""
     z = sample_on_grid(profile, x_m)
     return rail_profile_from_settlement(x_m, z, **stack)

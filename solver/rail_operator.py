@@ -52,6 +52,7 @@ Building the operator costs p solver calls on ~72 m of track: 0.02-0.3 s at dx =
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -59,6 +60,9 @@ from .config import jit
 from .params import TrackParams
 from .rail_deformation import TrackStack, rail_profile_from_settlement
 from .validation import check_finite, check_range
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = [
     "MAX_PERIOD",
@@ -112,7 +116,8 @@ def _aligned_zeros(shape: tuple[int, ...]) -> np.ndarray:
 
 
 @jit
-def _polyphase_apply(z, kg, period, set_step, half_width, out):
+def _polyphase_apply(z: np.ndarray, kg: np.ndarray, period: int, set_step: int, half_width: int,
+                     out: np.ndarray) -> int:
     """out[r, i] = sum_m z[r, m] K_{m mod p}[i - m + L] with the kernels grouped four by four.
 
     kg[s, g, t] = K_{(s set_step + g) mod p}[t - g]: the kernels of the four inputs j..j+3 of a
@@ -316,7 +321,7 @@ class RailDeformationOperator:
         )
 
     # ------------------------------------------------------------------ application
-    def apply(self, z, out: np.ndarray | None = None) -> np.ndarray:
+    def apply(self, z: ArrayLike, out: np.ndarray | None = None) -> np.ndarray:
         """Rail profile (m) for the settlement samples z (m) on the grid x0_m + dx_m * arange(n_x).
 
         z: shape (n_x,) or (m, n_x), n_x >= 2, finite; each row one line on the same grid.

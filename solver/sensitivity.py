@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -46,6 +46,9 @@ from .targets import (
     ThresholdTarget,
     check_target_mode,
 )
+
+if TYPE_CHECKING:
+    import concurrent.futures as cf
 
 __all__ = ["Variable", "Ishigami", "ThresholdModel", "SensitivityResult", "run_sensitivity",
            "METHODS", "DEFAULT_SAMPLES", "parse_variables", "sample_count"]
@@ -253,7 +256,7 @@ class SensitivityResult:
         return [v.name for v in self.variables]
 
     def to_dict(self) -> dict[str, Any]:
-        def clean(a):
+        def clean(a: np.ndarray):
             return [None if not np.isfinite(x) else float(x) for x in np.asarray(a, float)]
 
         return {"method": self.method,
@@ -333,7 +336,7 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
 
         X = sampler.sample(problem, n, num_levels=int(levels), seed=seed)
 
-    def run(ex) -> np.ndarray:
+    def run(ex: cf.Executor) -> tuple[np.ndarray, str]:
         k = n_chunks or min(len(X), 32)
         parts = chunk(list(range(len(X))), k)
         tasks = [_Chunk(model, X[p[0]:p[-1] + 1]) for p in parts]

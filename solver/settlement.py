@@ -14,13 +14,16 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
 from .validation import check_nonnegative as _non_negative
 from .validation import check_positive as _positive
 from .validation import check_range as _range
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 #: |position| along the line (m) above which a 0.05 m profile grid loses float precision
 MAX_POSITION_M = 1.0e6
@@ -39,7 +42,7 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------- validation
-def _as_x(x_m) -> np.ndarray:
+def _as_x(x_m: ArrayLike) -> np.ndarray:
     x = np.asarray(x_m, dtype=float)
     if not np.all(np.isfinite(x)):
         bad = x[~np.isfinite(x)].ravel()[0]
@@ -62,7 +65,7 @@ class SettlementProfile(ABC):
         A profile that is zero everywhere returns the degenerate interval (0.0, 0.0).
         """
 
-    def __call__(self, x_m) -> np.ndarray:
+    def __call__(self, x_m: ArrayLike) -> np.ndarray:
         """Z(x_m) in m (downward positive); float array of the shape of x_m."""
         x = _as_x(x_m)
         return np.asarray(self._evaluate(x), dtype=float)
@@ -90,7 +93,7 @@ class SettlementProfile(ABC):
             return NotImplemented
         return CompositeProfile((self, other))
 
-    def __radd__(self, other):
+    def __radd__(self, other: object):
         # lets sum([p1, p2, ...]) work (sum starts from the integer 0)
         if isinstance(other, (int, float)) and other == 0:
             return CompositeProfile((self,))
@@ -305,7 +308,7 @@ class NoSettlement(SettlementProfile):
 
 
 # --------------------------------------------------------------------------- helper
-def sample_on_grid(profile: SettlementProfile, x_m) -> np.ndarray:
+def sample_on_grid(profile: SettlementProfile, x_m: ArrayLike) -> np.ndarray:
     """Z_n = profile(x_n) on the 1-D, finite, strictly increasing grid x_m (m)."""
     if not isinstance(profile, SettlementProfile):
         raise ValueError(f"profile={profile!r} is out of range: must be a SettlementProfile")

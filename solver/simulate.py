@@ -340,8 +340,9 @@ def simulate_arrays_ranges(
     return res, judged[1:]
 
 
-def _arrays_setup(speed_kmh, dx_m, vertical_left_m, vertical_right_m, lateral_left_m,
-                  lateral_right_m, params, mode, check_judged: Callable[[float], Any]) -> tuple:
+def _arrays_setup(speed_kmh: float, dx_m: float, vertical_left_m: np.ndarray, vertical_right_m: np.ndarray,
+                  lateral_left_m: np.ndarray | None, lateral_right_m: np.ndarray | None,
+                  params: ModelParams | None, mode: str, check_judged: Callable[[float], Any]) -> tuple:
     """Checks and excitation of :func:`simulate_arrays`: (model, exc, v, L, dt,
     check_judged(L)), the judged range(s) checked right after the profile length."""
     speed_kmh = check_range("speed_kmh", speed_kmh, *SPEED_RANGE_KMH)
@@ -556,7 +557,7 @@ def _index_histories(res: SimulationResult, raw: bool = True) -> dict[bool, tupl
     fs = res.sample_rate_hz
     out = {}
     for filtered in ((True, False) if raw else (True,)):
-        def f(sig, cutoff, filtered=filtered):
+        def f(sig: np.ndarray, cutoff: float, filtered: bool = filtered):
             return ix.lowpass(sig, fs, cutoff) if filtered else sig
         body = np.moveaxis(res.body, 0, -1)  # (cars, 5, n)
         body = f(body, ix.CAR_BODY_FILTER_HZ)
@@ -566,7 +567,8 @@ def _index_histories(res: SimulationResult, raw: bool = True) -> dict[bool, tupl
     return out
 
 
-def _indices_over(res: SimulationResult, hist, sel, whole: bool
+def _indices_over(res: SimulationResult, hist: dict[bool, tuple[np.ndarray, ...]],
+                  sel: slice | np.ndarray, whole: bool
                   ) -> tuple[dict[str, float], dict[str, float], bool, ContactLossEvent | None]:
     """(indices, raw_indices, contact_lost, first contact loss) over the samples ``sel`` of
     the histories ``hist`` (:func:`_index_histories`); ``whole``: sel selects everything (no
@@ -628,7 +630,7 @@ def bounded_derailment_coefficient(res: SimulationResult, mask: np.ndarray | Non
     return float(np.max(ix.derailment_coefficient(Q[sel], P[sel]).ratio))
 
 
-def _first_contact_loss(res: SimulationResult, sel, lost_at: np.ndarray) -> ContactLossEvent:
+def _first_contact_loss(res: SimulationResult, sel: slice | np.ndarray, lost_at: np.ndarray) -> ContactLossEvent:
     """The :class:`ContactLossEvent` of the first judged sample with a lost wheel
     (``lost_at`` (n_sel, n_ws, 2): the judged samples' contact-loss mask)."""
     flat = lost_at.reshape(lost_at.shape[0], -1)

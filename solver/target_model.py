@@ -45,14 +45,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from scipy.optimize import brentq
 
 from .exceptions import SolverDivergenceError
 from .excitation import build_excitation, run_geometry
-from .fast import evaluator_for
+from .fast import FastEvaluator, FastResult, evaluator_for
 from .irregularity import IrregularityProfile
 from .params import ModelParams
 from .settlement import CosineTrough, NoSettlement
@@ -229,8 +229,8 @@ class TargetModel:
                 vals[i] = min(a_u[k], a_qp[k])
         return Prediction(vals, lost, 0, [])
 
-    def _fast_qp_threshold(self, fe, speed: float, dx: float, unit_row: np.ndarray, limit,
-                           upper: float) -> float:
+    def _fast_qp_threshold(self, fe: FastEvaluator, speed: float, dx: float, unit_row: np.ndarray,
+                           limit: Limit, upper: float) -> float:
         """First depth <= ``upper`` at which the fast Q/P reaches its limit (inf if none)."""
         scan = upper * 2.0 ** -np.arange(6, -1, -1)
         r = fe.evaluate_rows(np.full(scan.size, speed), dx, scan[:, None, None] * unit_row[None])
@@ -248,7 +248,7 @@ class TargetModel:
 
         return float(brentq(f, scan[j - 1], scan[j], xtol=FAST_XTOL_M))
 
-    def _cell_excitation(self, params: ModelParams, wavelength: float, seed):
+    def _cell_excitation(self, params: ModelParams, wavelength: float, seed: int):
         """(dx, unit settlement profile (4, n), irregularity (4, n)) of one cell and seed, as
         :func:`solver.fast.fast_indices` builds them."""
         key = (_deformation_key(params), wavelength, seed, self.target.irregularity)
@@ -281,7 +281,7 @@ class TargetModel:
             for s in seeds:
                 dx, u, e = self._cell_excitation(params, w, s)
 
-                def ev(a: np.ndarray, u=u, e=e, v=v, dx=dx):
+                def ev(a: np.ndarray, u: np.ndarray = u, e: np.ndarray = e, v: float = v, dx: float = dx):
                     rows = a[:, None, None] * u[None] + e[None]
                     return fe.evaluate_rows(np.full(a.size, v), dx, rows)
 
@@ -303,7 +303,8 @@ class TargetModel:
         return Prediction(vals, np.zeros(len(t.cells), bool), 0, [])
 
     @staticmethod
-    def _first_crossing(ev, lim, scan: np.ndarray, g: np.ndarray, brentq) -> float:
+    def _first_crossing(ev: Callable[[np.ndarray], FastResult], lim: Limit, scan: np.ndarray, g: np.ndarray,
+                        brentq: Callable[..., float]) -> float:
         hit = np.flatnonzero(g >= 0.0)
         if hit.size == 0:
             return math.inf
@@ -460,7 +461,7 @@ def _full_threshold_item(task: ItemTask) -> tuple[float, bool, int, list[str]]:
     return (best if np.isfinite(best) else math.nan), False, n, notes
 
 
-def _secant(ev, lim, start: float | None, tol_m: float, max_depth_m: float):
+def _secant(ev: DepthEvaluator, lim: Limit, start: float | None, tol_m: float, max_depth_m: float):
     """Threshold depth by secant from ``start``; None if not reached up to ``max_depth_m``;
     "fallback" where the iteration does not settle."""
     def g(a: float) -> tuple[float, bool]:

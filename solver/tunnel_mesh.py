@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from .fe2d import orient
 __all__ = ["CrossSectionMesh", "cross_section_mesh"]
 
 
-def _line_nodes(p: float, q: float, hfun) -> np.ndarray:
+def _line_nodes(p: float, q: float, hfun: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     """Node positions from p to q (inclusive) with local spacing ~hfun(x)."""
     if q - p <= 1e-12:
         return np.array([p])
@@ -38,7 +38,8 @@ def _line_nodes(p: float, q: float, hfun) -> np.ndarray:
     return x
 
 
-def _segmented_line(p: float, q: float, breaks: Sequence[float], hfun, snap: float) -> np.ndarray:
+def _segmented_line(p: float, q: float, breaks: Sequence[float], hfun: Callable[[np.ndarray], np.ndarray],
+                    snap: float) -> np.ndarray:
     """Like ``_line_nodes`` but through the breakpoints strictly inside (p, q) (those closer
     than ``snap`` to an end or to another break are dropped)."""
     pts = [p]
@@ -78,7 +79,7 @@ def cross_section_mesh(outer_radius_m: float, inner_radius_m: float, axis_depth_
     h_sq = 2.0 * s / n_side
     lg = a_o  # grading length: spacing grows as h_sq (1 + d / lg), capped at 4 h_sq
 
-    def h_out(d):
+    def h_out(d: np.ndarray):
         return h_sq * np.minimum(1.0 + np.abs(d) / lg, 4.0)
 
     half = 0.5 * width

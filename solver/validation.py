@@ -63,7 +63,7 @@ def check_int_range(name: str, value: int, low: int, high: int | None = None) ->
     return v
 
 
-def coerce_field(name: str, value, annotation: str) -> Any:
+def coerce_field(name: str, value: Any, annotation: str) -> Any:
     """A value read from a parameter file, checked against its field's annotation.
 
     ``float`` / ``int`` fields take numbers (not booleans, lists or mappings); a string that

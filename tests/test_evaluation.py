@@ -176,3 +176,17 @@ def test_bad_summary_arguments(busy_stats):
     with pytest.raises(ValueError, match="n_resamples"):
         bootstrap_ci([1.0, 2.0], n_resamples=0)
     assert isinstance(busy_stats, EpisodeStats) and len(busy_stats) == 8
+
+
+def test_batched_bootstrap_equals_one_block(monkeypatch):
+    import scipy.stats as sps
+
+    import agents.evaluation as ev
+
+    x = np.random.default_rng(3).gamma(2.0, 90.0, 3000)  # 3000 x 9999 values: 30 batches of 333
+    lo, hi = bootstrap_ci(x, seed=4)
+    one = sps.bootstrap((x,), np.mean, n_resamples=9999, method="BCa", rng=np.random.default_rng(4),
+                        vectorized=True)
+    assert (lo, hi) == (float(one.confidence_interval.low), float(one.confidence_interval.high))
+    monkeypatch.setattr(ev, "BOOTSTRAP_BLOCK", 10**12)  # one block
+    assert bootstrap_ci(x, seed=4) == (lo, hi)

@@ -23,7 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .cli_types import add_params_argument, load_params_arg, nonneg_int, pos_int
+from .cli_types import add_executor_args, add_params_argument, load_params_arg, nonneg_int, pos_int
 
 __all__ = ["CALIBRATE_HELP", "CALIBRATE_DESCRIPTION", "add_calibrate_arguments", "run_calibrate",
            "SENSITIVITY_HELP", "SENSITIVITY_DESCRIPTION", "add_sensitivity_arguments",
@@ -60,16 +60,6 @@ def _names(text: str, option: str) -> list[str]:
         raise ValueError(f"{option} {text!r} is not a comma-separated list of parameter names "
                          "(e.g. vehicle.secondary_kz_N_m,vehicle.secondary_cz_Ns_m)")
     return items
-
-
-def _executor_args(g: argparse._ArgumentGroup) -> None:
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default: one per CPU core; 1 = in-process)")
-    g.add_argument("--dask", metavar="ADDRESS", default=None,
-                   help="run the evaluations on a Dask distributed scheduler (e.g. "
-                        "tcp://host:8786) instead of local processes")
-    g.add_argument("--no-progress", action="store_true",
-                   help="no progress bar on stderr (it is shown only on a terminal anyway)")
 
 
 def _check_executor(args: argparse.Namespace) -> None:
@@ -122,7 +112,7 @@ def add_calibrate_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--max-evaluations", type=pos_int, default=60, metavar="N",
                    help="at most N residual evaluations of the optimizer (default 60)")
     r = p.add_argument_group("run")
-    _executor_args(r)
+    add_executor_args(r, "evaluations")
     o = p.add_argument_group("output")
     o.add_argument("--out", required=True, metavar="FITTED.yaml",
                    help="write the fitted parameter set (complete, the --params format)")
@@ -378,7 +368,7 @@ def add_sensitivity_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
                    help="seed of the sampling and bootstrap (default 0)")
     r = p.add_argument_group("run")
-    _executor_args(r)
+    add_executor_args(r, "evaluations")
     o = p.add_argument_group("output")
     o.add_argument("--json", action="store_true", help="print one JSON object")
     o.add_argument("--plot", metavar="FILE", help="bar chart (.png, .pdf, .svg)")

@@ -24,9 +24,12 @@ import contextlib
 import json
 import math
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .cli_types import add_params_argument, load_params_arg, nonneg_int, pos_int
+from .cli_types import add_executor_args, add_params_argument, load_params_arg, nonneg_int, pos_int
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["add_thresholds_parser", "add_thresholds_arguments", "run_thresholds",
            "add_surface_parser", "add_surface_arguments", "run_surface", "parse_list"]
@@ -72,19 +75,6 @@ def parse_list(name: str, text: str) -> list[tuple[str, float]]:
     return out
 
 
-def _add_executor_args(g: argparse._ArgumentGroup) -> None:
-    g.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="local worker processes (default: one per CPU core, at most one per "
-                        "cell; 1 = in-process)")
-    g.add_argument("--dask", metavar="ADDRESS", default=None,
-                   help="run the cells on a Dask distributed scheduler (e.g. tcp://host:8786) "
-                        "instead of local processes")
-    g.add_argument("--no-cache", action="store_true",
-                   help="neither read nor write the on-disk result cache")
-    g.add_argument("--no-progress", action="store_true",
-                   help="no progress bar on stderr (it is shown only on a terminal anyway)")
-
-
 def add_thresholds_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("grid")
     g.add_argument("--speeds", required=True, metavar="KMH,...",
@@ -111,7 +101,7 @@ def add_thresholds_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--base-seed", type=int, default=0, metavar="N",
                    help="seed from which the sample seeds derive (numpy SeedSequence; default 0)")
     r = p.add_argument_group("run")
-    _add_executor_args(r)
+    add_executor_args(r, "cells", workers_note="at most one per cell", cache=True)
     o = p.add_argument_group("output")
     o.add_argument("--json", action="store_true",
                    help='print one JSON object {"comfort": {speed: {wavelength: depth_m|null}}, '
@@ -209,7 +199,7 @@ def add_surface_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
                    help="seed of the irregularity sample (default 0)")
     r = p.add_argument_group("run")
-    _add_executor_args(r)
+    add_executor_args(r, "cells", workers_note="at most one per cell", cache=True)
     o = p.add_argument_group("output")
     o.add_argument("--out", metavar="FILE", help="save the surface (.npz or .json)")
     o.add_argument("--plot", metavar="FILE", help="figure (.png, .pdf, .svg)")
@@ -286,7 +276,7 @@ def run_surface(args: argparse.Namespace) -> int:
     return 0
 
 
-def _nanmax(a):
+def _nanmax(a: np.ndarray):
     import numpy as np
 
     return np.nanmax(a) if np.isfinite(a).any() else float("nan")

@@ -51,6 +51,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pretrain-dagger", type=nonneg_int, default=0, metavar="ROUNDS",
                    help="DAgger rounds after cloning: the clone plays --pretrain-episodes episodes, the "
                         "--pretrain policy labels them, the clone is refitted (default: %(default)s)")
+    p.add_argument("--init-from", default=None, metavar="POLICY_JSON",
+                   help="start from a saved policy's weights (same algorithm and architecture; a "
+                        "SectionPolicy may come from an env with another number of sections)")
     p.add_argument("--eval-freq", type=nonneg_int, default=20_000, metavar="N",
                    help="evaluate every N steps, 0: only at the end (default: %(default)s)")
     p.add_argument("--eval-episodes", type=pos_int, default=10, metavar="N",
@@ -84,7 +87,8 @@ def run_train(args: argparse.Namespace) -> int:
                   checkpoint_freq=args.checkpoint_freq, vec=args.vec, progress=not args.no_progress,
                   tensorboard=not args.no_tensorboard, torch_threads=args.torch_threads,
                   pretrain=args.pretrain, pretrain_episodes=args.pretrain_episodes,
-                  pretrain_epochs=args.pretrain_epochs, pretrain_dagger=args.pretrain_dagger)
+                  pretrain_epochs=args.pretrain_epochs, pretrain_dagger=args.pretrain_dagger,
+                  init_from=args.init_from)
     except KeyboardInterrupt:
         print(f"tunnelgym: checkpoint written to {args.out}/checkpoints; continue with the same command "
               f"and --resume", file=sys.stderr)

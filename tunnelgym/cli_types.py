@@ -36,12 +36,34 @@ _PARAMS_SUFFIX = ("a YAML parameter file or the name of a shipped preset, e.g. "
                   "preset of the same name)")
 
 
-def add_params_argument(group, what: str = "model parameters") -> None:
+def add_params_argument(group: argparse.ArgumentParser | argparse._ArgumentGroup,
+                        what: str = "model parameters") -> None:
     """Add the ``--params FILE|PRESET`` option to ``group`` (a parser or an argument group);
     ``what`` says what the parameters are for (the help text). Resolve it with
     :func:`load_params_arg`."""
     group.add_argument("--params", metavar=PARAMS_METAVAR, default=None,
                        help=f"{what}: {_PARAMS_SUFFIX}; default: the solver defaults")
+
+
+# ----------------------------------------------------------------------------- executor options
+def add_executor_args(group: argparse.ArgumentParser | argparse._ArgumentGroup, what: str, *,
+                      workers_note: str | None = None, cache: bool = False) -> None:
+    """Add the executor options of a parallel command to ``group`` (a parser or an argument
+    group), in this order: ``--workers N`` (local worker processes, None = one per CPU core;
+    ``workers_note`` adds a clause to that default in the help, e.g. "at most one per cell"),
+    ``--dask ADDRESS`` (run the ``what``, e.g. "cells", on a Dask distributed scheduler),
+    with ``cache`` ``--no-cache`` (the on-disk result cache), and ``--no-progress``."""
+    default = "one per CPU core" + (f", {workers_note}" if workers_note else "")
+    group.add_argument("--workers", type=int, default=None, metavar="N",
+                       help=f"local worker processes (default: {default}; 1 = in-process)")
+    group.add_argument("--dask", metavar="ADDRESS", default=None,
+                       help=f"run the {what} on a Dask distributed scheduler (e.g. "
+                            "tcp://host:8786) instead of local processes")
+    if cache:
+        group.add_argument("--no-cache", action="store_true",
+                           help="neither read nor write the on-disk result cache")
+    group.add_argument("--no-progress", action="store_true",
+                       help="no progress bar on stderr (it is shown only on a terminal anyway)")
 
 
 def load_params_arg(value: str | None, option: str = "--params") -> ModelParams:

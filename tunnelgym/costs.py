@@ -67,7 +67,7 @@ def delay_cost_per_second(c: CostSpec) -> float:
 
 
 @jit
-def _zone_delay_sum(speed_kmh, level, table, line_kmh):
+def _zone_delay_sum(speed_kmh: np.ndarray, level: np.ndarray, table: np.ndarray, line_kmh: float):
     """Sum over the zones of :func:`restriction_zones` (in order) of table[zone sections, level]."""
     dt = 0.0
     n = speed_kmh.shape[0]
@@ -90,7 +90,7 @@ class DelayTable:
     delay is the sum over its zones in order, the same numbers as :func:`delay_cost_cny`.
     """
 
-    def __init__(self, levels_kmh, n_sections: int, section_length_m: float, c: CostSpec) -> None:
+    def __init__(self, levels_kmh: np.ndarray, n_sections: int, section_length_m: float, c: CostSpec) -> None:
         self.levels_kmh = np.asarray(levels_kmh, float)
         self.line_kmh = self.levels_kmh[0]
         self.table = np.zeros((n_sections + 1, self.levels_kmh.size))

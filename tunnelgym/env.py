@@ -15,10 +15,10 @@ from solver.rail_operator import RailDeformationOperator, _polyphase_apply
 from .costs import DelayTable, _zone_delay_sum, comfort_cost_of_count
 from .scenario import Scenario, load_scenario
 from .settlement_process import SettlementProcess
-from .works import GroutCampaign, cells_touched_fast, draw_campaign, grout_section, shim_section
+from .works import GroutCampaign, draw_campaign, grout_apply, shim_section
 
 if TYPE_CHECKING:
-    from solver.fast import FastEvaluator, LineEvaluator
+    from solver.fast import FastEvaluator, FastResult, LineEvaluator
     from solver.full_evaluator import FullEvaluator
 
 WORKS_NONE, WORKS_SHIM, WORKS_GROUT = 0, 1, 2
@@ -195,6 +195,7 @@ class TunnelMaintenanceEnv(gym.Env):
         self._limits = np.array([sc.safety.car_body_acc_limit_m_s2, sc.safety.wheel_unloading_limit,
                                  sc.safety.derailment_coefficient_limit])
         self._rail_op = None
+        self._rail_args = None
         self._evaluator = None
         self._line_eval = None
         self._executor_stack = None
@@ -225,6 +226,7 @@ class TunnelMaintenanceEnv(gym.Env):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_rail_op"] = None           # rebuilt lazily in the new process
+        state["_rail_args"] = None
         state["_evaluator"] = None
         state["_line_eval"] = None         # (its kept histories of the irregularity too)
         state["_executor_stack"] = None
@@ -308,12 +310,12 @@ class TunnelMaintenanceEnv(gym.Env):
         self._state_ready = True
         self._mask = self._compute_mask()
         self._last_overridden: list[dict] = []
-        info = self._info(reward_parts={k: 0.0 for k in ("works", "delay", "comfort", "safety")},
-                          costs={k: 0.0 for k in ("works", "delay", "comfort", "safety")},
-                          overridden=[], incidents=[], delay_s=0.0)
+        info = self._info({k: 0.0 for k in ("works", "delay", "comfort", "safety")},
+                          {k: 0.0 for k in ("works", "delay", "comfort", "safety")}, [], [], 0.0,
+                          self.levels_kmh[self.speed_level])
         return self._observation(), info
 
-    def step(self, action) -> tuple[np.ndarray | dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.ndarray) -> tuple[np.ndarray | dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         if not self._state_ready:
             raise RuntimeError("step() called before reset(): call env.reset(seed=...) first")
         sc, n, L = self.scenario, self.n_sections, self.n_levels
@@ -344,21 +346,27 @@ class TunnelMaintenanceEnv(gym.Env):
         self.months_since_grouting += 1.0
         self._update_profiles()
         self._indices = self._judge_sections()
-        self._measure()
-        # delay, exceedances, the next mask and the observation's features: one kernel
+        # the levelling survey (:meth:`_measure`), delay, exceedances, the next mask and the
+        # observation's features: one kernel
+        mo = sc.monitoring
+        normal = self.np_random.standard_normal(self._survey_index.size)
+        depth, chord, growth = np.empty((3, n))
         obs, table = self._new_observation()
         mask = np.empty((n, L + 3), np.bool_)
         unsafe = np.empty(n, np.bool_)
+        speed_kmh = np.empty(n)
         idx, w, dl = self._indices, sc.works, self._delay
         n_comfort, delay_s = _finish_step(
+            self.rail_m, self._survey_index, mo.levelling_noise_m, normal, self._pps,
+            mo.growth_smoothing, self._growth, self.measured_depth_m, depth, chord, growth,
             idx["car_body_acc"], idx["wheel_unloading"], idx["derailment_coefficient"],
-            idx["contact_loss"], self._limits, speed, self.levels_kmh, dl.table, dl.line_kmh,
-            self._shim_reserve(), w.shim_min_reserve_m, self.grouted_since_shim,
-            self.months_since_grouting, w.grout_min_interval_months, cap,
-            self.measured_depth_m, self.measured_chord_m, self._growth, float(self._speed_div),
+            idx["contact_loss"], self._limits, speed, self.levels_kmh, speed_kmh, dl.table,
+            dl.line_kmh, self._shim_reserve(), w.shim_min_reserve_m, self.grouted_since_shim,
+            self.months_since_grouting, w.grout_min_interval_months, cap, float(self._speed_div),
             w.shim_reserve_m, SINCE_GROUTING_SCALE_MONTHS, FEATURE_SCALE["depth"],
             FEATURE_SCALE["chord_offset"], FEATURE_SCALE["growth"], self._feature_low,
             self._feature_high, unsafe, mask, table)
+        self._growth, self.measured_depth_m, self.measured_chord_m = growth, depth, chord
         costs["delay"] = delay_s * dl.per_second
         sf = sc.safety
         costs["comfort"] = comfort_cost_of_count(n_comfort, sc.costs)
@@ -372,8 +380,7 @@ class TunnelMaintenanceEnv(gym.Env):
         self.last_works = works
         self._mask = mask.reshape(-1)
         self._last_overridden = overridden
-        info = self._info(reward_parts=parts, costs=costs, overridden=overridden,
-                          incidents=incidents, delay_s=delay_s)
+        info = self._info(parts, costs, overridden, incidents, delay_s, speed_kmh)
         return self._finish_observation(obs, table), reward, terminated, truncated, info
 
     def action_masks(self) -> np.ndarray:
@@ -420,14 +427,18 @@ class TunnelMaintenanceEnv(gym.Env):
         """True tunnel settlement net of uplift and the rail's settlement-induced profile (the
         profiles the wheels meet add the fixed irregularity: :attr:`_wheel_profiles`)."""
         p = self.process
-        n = self.uplift_m.size
-        self.settlement_m, self.rail_settled_m, self.rail_m = np.empty(n), np.empty(n), np.empty(n)
-        # settlement = (R + local) - uplift, rail = the rail map of it (RailDeformationOperator
-        # .apply's kernel), rail_m = rail - shims: one kernel
-        if _profiles(p.regional_m, p.local_m, self.uplift_m, self.shim_m,
-                     *self.rail_operator.kernel_args, self.settlement_m, self.rail_settled_m,
-                     self.rail_m) >= 0:
+        kg, period, set_step, half = self.__dict__.get("_rail_args") or self._rail_kernel_args()
+        # three new arrays (rows of one block): settlement = (R + local) - uplift, rail = the
+        # rail map of it (RailDeformationOperator.apply's kernel), rail_m = rail - shims
+        self.settlement_m, self.rail_settled_m, self.rail_m = np.empty((3, self.uplift_m.size))
+        if _profiles(p.regional_m, p.local_m, self.uplift_m, self.shim_m, kg, period, set_step,
+                     half, self.settlement_m, self.rail_settled_m, self.rail_m) >= 0:
             self.rail_operator.apply(self.settlement_m)   # raises, naming the bad value
+
+    def _rail_kernel_args(self) -> tuple:
+        """:attr:`RailDeformationOperator.kernel_args` of :attr:`rail_operator`, kept."""
+        self._rail_args = self.rail_operator.kernel_args
+        return self._rail_args
 
     @property
     def _wheel_profiles(self) -> np.ndarray:
@@ -456,12 +467,15 @@ class TunnelMaintenanceEnv(gym.Env):
         :meth:`_judge_sections_reference` (``evaluate_rows`` on the wheels' profiles) to float32
         rounding (tests/test_env_speed_invariants.py)."""
         if self.evaluator_name == "fast":
-            res = self.line_evaluator.evaluate_line(self.speed_level, self.rail_m,
-                                                    int(self._window_index[0, 0]),
-                                                    self.section_points)
-        else:
-            res = self._evaluate_rows(self.evaluator)
-        return self._indices_of(res)
+            le = self.line_evaluator
+            out = le.peaks_line(self.speed_level, self.rail_m, int(self._window_index[0, 0]),
+                                self.section_points)      # = evaluate_line's, one array
+            unload = out[2]
+            return self._checked_indices({
+                "car_body_acc": out[0], "wheel_unloading": unload,
+                "derailment_coefficient": out[3],
+                "contact_loss": le.fe._contact_lost(unload)})   # FastResult's flag
+        return self._indices_of(self._evaluate_rows(self.evaluator))
 
     def _judge_sections_reference(self) -> dict[str, np.ndarray]:
         """Indices by ``FastEvaluator.evaluate_rows`` on the wheels' profiles (no kept state)."""
@@ -469,15 +483,19 @@ class TunnelMaintenanceEnv(gym.Env):
 
         return self._indices_of(self._evaluate_rows(evaluator_for(self.params)))
 
-    def _evaluate_rows(self, evaluator):
+    def _evaluate_rows(self, evaluator: FastEvaluator):
         return evaluator.evaluate_rows(self.levels_kmh[self.speed_level], self.dx_m,
                                        self._windows(self._wheel_profiles),
                                        judge_from_m=self._judge[0], judge_to_m=self._judge[1])
 
-    def _indices_of(self, res) -> dict[str, np.ndarray]:
-        out = {"car_body_acc": res.car_body_acc_front, "wheel_unloading": res.wheel_unloading,
-               "derailment_coefficient": res.derailment_coefficient,
-               "contact_loss": np.asarray(res.contact_loss, bool)}
+    def _indices_of(self, res: FastResult) -> dict[str, np.ndarray]:
+        return self._checked_indices({
+            "car_body_acc": res.car_body_acc_front, "wheel_unloading": res.wheel_unloading,
+            "derailment_coefficient": res.derailment_coefficient,
+            "contact_loss": np.asarray(res.contact_loss, bool)})
+
+    def _checked_indices(self, out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """``out``, after checking that its three indices are finite (else ArithmeticError)."""
         if not _all_finite(out["car_body_acc"], out["wheel_unloading"],
                            out["derailment_coefficient"]):
             for k in ("car_body_acc", "wheel_unloading", "derailment_coefficient"):
@@ -517,8 +535,10 @@ class TunnelMaintenanceEnv(gym.Env):
         """:meth:`shim_reserve_m`, recomputed when ``shim_m`` is a new array (shimming makes
         one)."""
         if self._reserve_of is not self.shim_m:
-            own = self.shim_m[self._own_slice].reshape(self.n_sections, self.section_points)
-            self._reserve = self.scenario.works.shim_reserve_m - own.max(axis=1)
+            # H - the thickest shim of each section (own.max(axis=1): a max is exact)
+            self._reserve = np.empty(self.n_sections)
+            _reserve_kernel(self.shim_m, int(self._section_start[0]), self.section_points,
+                            self.scenario.works.shim_reserve_m, self._reserve)
             self._reserve_of = self.shim_m
         return self._reserve
 
@@ -533,7 +553,7 @@ class TunnelMaintenanceEnv(gym.Env):
                      sc.capacity_per_month, L, m)
         return m.reshape(-1)
 
-    def _check_action(self, action) -> np.ndarray:
+    def _check_action(self, action: np.ndarray) -> np.ndarray:
         n2 = 2 * self.n_sections
         a = np.asarray(action)
         if a.shape != (n2,):
@@ -577,18 +597,19 @@ class TunnelMaintenanceEnv(gym.Env):
                 cost += max(1, cells) * sc.costs.shim_per_cell_cny
             else:
                 u, f, n_loss, r = draw_campaign(sc.works, rng)
-                lo, lift, top = grout_section(self.settlement_m, reg, i0, i1, u, self._taper_points)
-                self.uplift_m[lo:lo + lift.size] += lift
-                self.campaigns.append(GroutCampaign(lo, lift * (f / n_loss), n_loss))
+                # the uplift profile added to uplift_m, its monthly loss, the troughs centred in
+                # the section growing at r times their rate, the cells lifted inside it
+                t = self.process.troughs
+                lo, _lift, loss, top, cells = grout_apply(
+                    self.settlement_m, reg, self.uplift_m, i0, i1, u, self._taper_points,
+                    f / n_loss, self._cell_points, sc.works.shim_min_change_m, t.centre_m,
+                    float(self.x_m[i0]), float(self.x_m[i1]), r, t.multiplier)
+                self.campaigns.append(GroutCampaign(lo, loss, n_loss))
                 self.grout_log.append({"month": self.month + 1, "section": i, "uplift_m": u,
                                        "lifted_m": top, "loss_fraction": f,
                                        "loss_months": n_loss, "rate_factor": r})
-                k = self.process.troughs_in(float(self.x_m[i0]), float(self.x_m[i1]))
-                self.process.troughs.multiplier[k] *= r
                 self.months_since_grouting[i] = 0.0
                 self.grouted_since_shim[i] = True
-                cells = cells_touched_fast(lift[i0 - lo:i1 - lo], self._cell_points,
-                                           sc.works.shim_min_change_m)   # inside the section
                 cost += max(1, cells) * sc.costs.grout_per_cell_cny
             self.works_count[i, works[i]] += 1
         return cost
@@ -658,7 +679,7 @@ class TunnelMaintenanceEnv(gym.Env):
         obs = np.empty(n * len(FEATURES) + 1, np.float32)
         return obs, obs[:-1].reshape(n, len(FEATURES))
 
-    def _finish_observation(self, obs, table):
+    def _finish_observation(self, obs: np.ndarray | None, table: np.ndarray):
         """The observation with its features in ``table`` (:meth:`_new_observation`)."""
         time_left = min(1.0, max(0.0, 1.0 - self.month / self.horizon_months))
         if obs is None:
@@ -669,34 +690,49 @@ class TunnelMaintenanceEnv(gym.Env):
         obs[-1] = time_left
         return obs
 
-    def _info(self, reward_parts, costs, overridden, incidents, delay_s) -> dict[str, Any]:
+    def _info(self, reward_parts: dict[str, float], costs: dict[str, float],
+              overridden: list[dict], incidents: list[int], delay_s: float,
+              speed_kmh: np.ndarray) -> dict[str, Any]:
+        """The step's ``info``. ``reward_parts``, ``costs``, ``incidents`` and ``speed_kmh``
+        (the speed limits, km/h) are new objects of the caller's, kept as they are; the rest
+        is copied from the environment's state."""
         idx = self._indices
-        shape = (self.n_sections, self.section_points)
-        own = self._own_slice
         info = {
             "month": self.month,
             "indices": {k: v.copy() for k, v in idx.items()},
-            "reward_parts": dict(reward_parts),
-            "costs_cny": dict(costs),
+            "reward_parts": reward_parts,
+            "costs_cny": costs,
         }
         if self.info_profiles:
+            shape = (self.n_sections, self.section_points)
+            own = self._own_slice
             info["settlement"] = self.settlement_m[own].reshape(shape).copy()
             info["rail_profile"] = self.rail_m[own].reshape(shape).copy()
-        info.update({
-            "speed_kmh": self.levels_kmh[self.speed_level],
-            "works": np.asarray(self.last_works).copy(),
-            "action_mask": self._mask.copy(),
-            "overridden": list(overridden),
-            "incidents": list(incidents),
-            "delay_s_per_train": float(delay_s),
-            "shim_reserve_m": self.shim_reserve_m(),
-            "events": list(self.process.events),
-        })
+        info["speed_kmh"] = speed_kmh
+        info["works"] = np.asarray(self.last_works).copy()
+        info["action_mask"] = self._mask.copy()
+        info["overridden"] = list(overridden)
+        info["incidents"] = incidents
+        info["delay_s_per_train"] = float(delay_s)
+        info["shim_reserve_m"] = self._shim_reserve().copy()
+        info["events"] = list(self.process.events)
         return info
 
 
 @jit
-def _split_action(a, nvec, speed, works):
+def _reserve_kernel(shim: np.ndarray, first: int, points: int, full: float, out: np.ndarray):
+    """out[s] = full - max(shim[first + s points : first + (s + 1) points]) (the shim reserve)."""
+    for s in range(out.shape[0]):
+        o = first + s * points
+        m = shim[o]
+        for j in range(o + 1, o + points):
+            if shim[j] > m:
+                m = shim[j]
+        out[s] = full - m
+
+
+@jit
+def _split_action(a: np.ndarray, nvec: np.ndarray, speed: np.ndarray, works: np.ndarray):
     """speed = a[0::2], works = a[1::2] if every entry is in 0 <= a[i] < nvec[i]; returns
     whether it is (else the caller's checks name the bad entry)."""
     for i in range(a.shape[0]):
@@ -709,8 +745,9 @@ def _split_action(a, nvec, speed, works):
 
 
 @jit
-def _mask_kernel(reserve, min_reserve, grouted_since_shim, months_since, min_interval,
-                 capacity, n_levels, out):
+def _mask_kernel(reserve: np.ndarray, min_reserve: float, grouted_since_shim: np.ndarray,
+                 months_since: np.ndarray, min_interval: int,
+                 capacity: int, n_levels: int, out: np.ndarray):
     """The action mask (n, L + 3) of :meth:`TunnelMaintenanceEnv._compute_mask`."""
     for s in range(out.shape[0]):
         for j in range(n_levels + 1):
@@ -721,7 +758,8 @@ def _mask_kernel(reserve, min_reserve, grouted_since_shim, months_since, min_int
 
 
 @jit
-def _exceedances(acc, unload, qp, contact, limits, unsafe):
+def _exceedances(acc: np.ndarray, unload: np.ndarray, qp: np.ndarray, contact: np.ndarray,
+                 limits: np.ndarray, unsafe: np.ndarray):
     """unsafe[s] = unloading or Q/P over its limit or contact lost; returns the number of
     sections whose car-body acceleration is over its limit (strictly, as the limits read)."""
     n = 0
@@ -733,7 +771,7 @@ def _exceedances(acc, unload, qp, contact, limits, unsafe):
 
 
 @jit
-def _all_finite(a, b, c):
+def _all_finite(a: np.ndarray, b: np.ndarray, c: np.ndarray):
     for i in range(a.shape[0]):
         if not (np.isfinite(a[i]) and np.isfinite(b[i]) and np.isfinite(c[i])):
             return False
@@ -741,8 +779,9 @@ def _all_finite(a, b, c):
 
 
 @jit
-def _profiles(regional, local, uplift, shim, kg, period, set_step, half_width, settlement,
-              rail_settled, rail):
+def _profiles(regional: np.ndarray, local: np.ndarray, uplift: np.ndarray, shim: np.ndarray,
+              kg: np.ndarray, period: int, set_step: int, half_width: int, settlement: np.ndarray,
+              rail_settled: np.ndarray, rail: np.ndarray):
     """settlement = (regional + local) - uplift (SettlementProcess.settlement_m() net of the
     uplift), rail_settled = the rail map of it (:func:`solver.rail_operator._polyphase_apply`,
     as RailDeformationOperator.apply), rail = rail_settled - shim. Returns the map's flag
@@ -758,7 +797,8 @@ def _profiles(regional, local, uplift, shim, kg, period, set_step, half_width, s
 
 
 @jit
-def _override_kernel(works, mask, capacity, chord, sec, req, why):
+def _override_kernel(works: np.ndarray, mask: np.ndarray, capacity: int, chord: np.ndarray,
+                     sec: np.ndarray, req: np.ndarray, why: np.ndarray):
     """:meth:`TunnelMaintenanceEnv._apply_overrides` on arrays: works (n,) is changed in place,
     mask (n, 3) holds the works entries of the action mask. Writes the overrides, in the
     order they are listed, to sec / req (section, requested works) / why (False = masked,
@@ -801,8 +841,10 @@ def _override_kernel(works, mask, capacity, chord, sec, req, why):
 
 
 @jit
-def _survey(rail, index, sigma, normal, pps, depth, chord, first, smoothing, growth_old,
-            depth_old, growth):
+def _survey(rail: np.ndarray, index: np.ndarray, sigma: float, normal: np.ndarray, pps: int,
+            depth: np.ndarray, chord: np.ndarray, first: bool, smoothing: float,
+            growth_old: np.ndarray,
+            depth_old: np.ndarray, growth: np.ndarray):
     """The levelling survey of :meth:`TunnelMaintenanceEnv._measure` in one pass: points
     z = rail[index] + sigma normal, 10 m-chord offsets |z_i - (z_{i-1} + z_{i+1}) / 2| (0 at the two
     end points), per section (points 1 + pps s .. 1 + pps (s + 1)) depth = max z - min z and
@@ -833,9 +875,12 @@ def _survey(rail, index, sigma, normal, pps, depth, chord, first, smoothing, gro
 
 
 @jit
-def _feature_kernel(depth, chord, growth, level, level_div, reserve, reserve_full, since,
-                    since_scale, acc, unload, qp, limits, s_depth, s_chord, s_growth, low, high,
-                    out):
+def _feature_kernel(depth: np.ndarray, chord: np.ndarray, growth: np.ndarray, level: np.ndarray,
+                    level_div: float, reserve: np.ndarray, reserve_full: float, since: np.ndarray,
+                    since_scale: float, acc: np.ndarray, unload: np.ndarray,
+                    qp: np.ndarray, limits: np.ndarray, s_depth: float, s_chord: float,
+                    s_growth: float, low: np.ndarray, high: np.ndarray,
+                    out: np.ndarray):
     """out[s, :] = the 9 features of :data:`FEATURES` of section s, clipped to [low, high]
     (as :meth:`TunnelMaintenanceEnv._features`, then the observation's clip and float32)."""
     for s in range(out.shape[0]):
@@ -858,7 +903,7 @@ def _feature_kernel(depth, chord, growth, level, level_div, reserve, reserve_ful
             out[s, k] = x
 
 
-def _override_list(sec, req, why, k) -> list[dict]:
+def _override_list(sec: np.ndarray, req: np.ndarray, why: np.ndarray, k: int) -> list[dict]:
     """``info["overridden"]`` from the override kernel's first k entries."""
     if k == 0:
         return []
@@ -868,7 +913,9 @@ def _override_list(sec, req, why, k) -> list[dict]:
 
 
 @jit
-def _begin_step(a, nvec, mask, capacity, chord, speed, works, sec, req, why):
+def _begin_step(a: np.ndarray, nvec: np.ndarray, mask: np.ndarray, capacity: int, chord: np.ndarray,
+                speed: np.ndarray, works: np.ndarray, sec: np.ndarray, req: np.ndarray,
+                why: np.ndarray):
     """:func:`_split_action` then :func:`_override_kernel`: returns (overrides, works left),
     or (-1, 0) when an entry of the action is out of range (nothing written)."""
     if not _split_action(a, nvec, speed, works):
@@ -882,16 +929,27 @@ def _begin_step(a, nvec, mask, capacity, chord, speed, works, sec, req, why):
 
 
 @jit
-def _finish_step(acc, unload, qp, contact, limits, level, levels_kmh, delay_table, line_kmh,
-                 reserve, min_reserve, grouted_since_shim, months_since, min_interval, capacity,
-                 depth, chord, growth, level_div, reserve_full, since_scale, s_depth, s_chord,
-                 s_growth, low, high, unsafe, mask, table):
-    """The end of a step in one kernel: unsafe flags and the number of comfort exceedances
-    (:func:`_exceedances`), the delay per train (:class:`tunnelgym.costs.DelayTable`), the
-    next action mask (:func:`_mask_kernel`) and the features (:func:`_feature_kernel`).
-    Returns (comfort exceedances, delay s)."""
+def _finish_step(rail: np.ndarray, survey_index: np.ndarray, sigma: float, normal: np.ndarray,
+                 pps: int, smoothing: float, growth_old: np.ndarray, depth_old: np.ndarray,
+                 depth: np.ndarray,
+                 chord: np.ndarray, growth: np.ndarray, acc: np.ndarray,
+                 unload: np.ndarray, qp: np.ndarray, contact: np.ndarray, limits: np.ndarray,
+                 level: np.ndarray, levels_kmh: np.ndarray, speed: np.ndarray,
+                 delay_table: np.ndarray, line_kmh: float, reserve: np.ndarray,
+                 min_reserve: float, grouted_since_shim: np.ndarray, months_since: np.ndarray,
+                 min_interval: int, capacity: int, level_div: float,
+                 reserve_full: float, since_scale: float, s_depth: float, s_chord: float,
+                 s_growth: float, low: np.ndarray, high: np.ndarray,
+                 unsafe: np.ndarray, mask: np.ndarray, table: np.ndarray):
+    """The end of a step in one kernel: the levelling survey into depth, chord and growth
+    (:func:`_survey`, not the first), unsafe flags and the number of comfort exceedances
+    (:func:`_exceedances`), speed[i] = levels_kmh[level[i]] (km/h) and the delay per train
+    (:class:`tunnelgym.costs.DelayTable`), the next action mask (:func:`_mask_kernel`) and
+    the features (:func:`_feature_kernel`) of the new survey. Returns (comfort exceedances,
+    delay s)."""
+    _survey(rail, survey_index, sigma, normal, pps, depth, chord, False, smoothing, growth_old,
+            depth_old, growth)
     n_comfort = _exceedances(acc, unload, qp, contact, limits, unsafe)
-    speed = np.empty(level.shape[0])
     for i in range(level.shape[0]):
         speed[i] = levels_kmh[level[i]]
     dt = _zone_delay_sum(speed, level, delay_table, line_kmh)

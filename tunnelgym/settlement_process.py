@@ -35,7 +35,7 @@ SCALAR_DRAWS_MAX = 12
 
 
 @jit
-def _accumulate(out, starts, offsets, values, weights):
+def _accumulate(out: np.ndarray, starts: np.ndarray, offsets: np.ndarray, values: np.ndarray, weights: np.ndarray):
     """out[starts[k] + j] += weights[k] values[offsets[k] + j] for every trough k (out zeroed first)."""
     out[:] = 0.0
     for k in range(starts.size):
@@ -50,7 +50,18 @@ def _accumulate(out, starts, offsets, values, weights):
 
 
 @jit
-def _grow_troughs(depth, m, x, scale, age, dt, index):
+def _advance(regional: np.ndarray, regional_step: np.ndarray, local: np.ndarray,
+             starts: np.ndarray, offsets: np.ndarray, values: np.ndarray, weights: np.ndarray):
+    """regional += regional_step (numpy's in-place add), then local = sum_k weights[k] phi_k
+    (:func:`_accumulate`): the month's regional drift and the troughs' sum, in one call."""
+    for i in range(regional.shape[0]):
+        regional[i] += regional_step[i]
+    _accumulate(local, starts, offsets, values, weights)
+
+
+@jit
+def _grow_troughs(depth: np.ndarray, m: np.ndarray, x: np.ndarray, scale: np.ndarray,
+                  age: np.ndarray, dt: float, index: np.ndarray):
     """depth += m (x scale), age += dt, index += 1 (if given): one month of the troughs."""
     for k in range(depth.shape[0]):
         depth[k] += m[k] * (x[k] * scale[k])
@@ -83,9 +94,11 @@ def _shape_table(b: float, t0: float, eta10: float, g10: float, need: int
     return tab
 
 
-def trough_shape(x_m: np.ndarray, centre_m: float, wavelength_m: float, shape: str) -> np.ndarray:
+def trough_shape(x_m: np.ndarray, centre_m: float | np.ndarray, wavelength_m: float | np.ndarray,
+                 shape: str) -> np.ndarray:
     """Unit-depth trough on x: cosine 1/2 (1 + cos(2 pi (x - c) / s)) for |x - c| < s/2, or a
-    Gaussian exp(-(x - c)^2 / (2 sigma^2)) with sigma = s/4 cut at 3 sigma (zero elsewhere)."""
+    Gaussian exp(-(x - c)^2 / (2 sigma^2)) with sigma = s/4 cut at 3 sigma (zero elsewhere).
+    ``centre_m`` and ``wavelength_m`` may be arrays of x's shape (one trough per point)."""
     u = x_m - centre_m
     if shape == "cosine":
         return np.where(np.abs(u) < 0.5 * wavelength_m,
@@ -164,24 +177,45 @@ class SettlementProcess:
         return tr.mean_depth_10y_m * np.exp(s * self.rng.standard_normal(n) - 0.5 * s * s)
 
     def _shape(self, centre: float, wave: float) -> tuple[int, np.ndarray]:
+        """(first grid index, unit shape) of one trough on the grid."""
+        i0, i1 = self._extent(centre, wave)
+        return i0, trough_shape(self.x_m[i0:i1], centre, wave, self.sc.troughs.shape)
+
+    def _extent(self, centre: float, wave: float) -> tuple[int, int]:
+        """Grid indices [i0, i1) of a trough's shape (:meth:`_shape`)."""
         half = 0.5 * wave if self.sc.troughs.shape == "cosine" else 0.75 * wave
         i0 = max(0, int(math.floor((centre - half - self.x_m[0]) / self.dx_m)))
         i1 = min(self.x_m.size, int(math.ceil((centre + half - self.x_m[0]) / self.dx_m)) + 1)
-        return i0, trough_shape(self.x_m[i0:i1], centre, wave, self.sc.troughs.shape)
+        return i0, i1
 
-    def _make(self, centre, wave, mu, depth, hot) -> TroughState:
-        starts, vals = [], []
-        for c, w in zip(centre, wave):
-            i0, v = self._shape(float(c), float(w))
-            starts.append(i0)
-            vals.append(v)
-        offsets = np.concatenate(([0], np.cumsum([v.size for v in vals]))).astype(np.int64)
+    def _shapes(self, centre: np.ndarray, wave: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(starts, offsets, values) of the troughs' unit shapes: shape k is
+        values[offsets[k]:offsets[k + 1]] on grid points starts[k].., :meth:`_shape` of each
+        trough (:func:`trough_shape`, its element-wise arithmetic on all troughs' points at
+        once: the same numbers)."""
+        ext = [self._extent(c, w) for c, w in zip(centre.tolist(), wave.tolist())]
+        starts = np.array([e[0] for e in ext], np.int64)
+        sizes = np.array([max(0, e[1] - e[0]) for e in ext], np.int64)
+        offsets = np.zeros(len(ext) + 1, np.int64)
+        np.cumsum(sizes, out=offsets[1:])
+        if offsets[-1] == 0:
+            return starts, offsets, np.zeros(0)
+        # point j of shape k: grid index starts[k] + j, with that trough's centre and wavelength
+        k = np.repeat(np.arange(len(ext)), sizes)
+        index = starts[k] + (np.arange(offsets[-1]) - offsets[k])
+        return starts, offsets, trough_shape(self.x_m[index], centre[k], wave[k],
+                                             self.sc.troughs.shape)
+
+    def _make(self, centre: list | np.ndarray, wave: list | np.ndarray, mu: list | np.ndarray,
+              depth: list | np.ndarray, hot: list | np.ndarray) -> TroughState:
+        centre, wave = np.asarray(centre, float), np.asarray(wave, float)
+        starts, offsets, values = self._shapes(centre, wave)
         return TroughState(
-            centre_m=np.asarray(centre, float), wavelength_m=np.asarray(wave, float),
+            centre_m=centre, wavelength_m=wave,
             mu10_m=np.asarray(mu, float), age_years=np.zeros(len(centre)),
             depth_m=np.asarray(depth, float), multiplier=np.ones(len(centre)),
-            hotspot=np.asarray(hot, bool), starts=np.asarray(starts, np.int64), offsets=offsets,
-            values=np.concatenate(vals) if vals else np.zeros(0))
+            hotspot=np.asarray(hot, bool), starts=starts, offsets=offsets, values=values)
 
     def _append(self, centre: float, wave: float, mu: float, depth: float) -> None:
         t = self.troughs
@@ -211,7 +245,6 @@ class SettlementProcess:
                 "regional_step": self.regional_rate_m_per_year * MONTH_YEARS,
                 "event_lam": ev.rate_per_km_year * self.line_length_m / 1000.0 * MONTH_YEARS,
                 "mu": None, "scale": None, "age": None, "index": None}
-        self.regional_m += c["regional_step"]
         if t.n:
             d_eta, idx = self._shape_increments(c, t)
             if c["mu"] is not t.mu10_m:
@@ -233,7 +266,10 @@ class SettlementProcess:
         for _ in range(n_ev):
             self._event()
         self.months += 1
-        self._update_local()
+        # R += r dt (nothing above reads R), then the troughs' sum (:meth:`_update_local`)
+        t = self.troughs
+        _advance(self.regional_m, c["regional_step"], self.local_m, t.starts, t.offsets, t.values,
+                 t.depth_m)
 
     def _shape_increments(self, c: dict, t: TroughState) -> tuple[np.ndarray, np.ndarray | None]:
         """(d_eta, age index): this month's gamma shape increments of every trough,

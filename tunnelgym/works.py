@@ -78,9 +78,30 @@ def grout_lift(local_m: np.ndarray, i0: int, i1: int, uplift_m: float, taper_poi
 
 
 def draw_campaign(spec: WorksSpec, rng: np.random.Generator) -> tuple[float, float, int, float]:
-    """(uplift m, loss fraction, loss months, resumed-rate factor) of one grouting campaign."""
-    u = float(rng.normal(spec.grout_uplift_mean_m, spec.grout_uplift_sd_m))
+    """(uplift m, loss fraction, loss months, resumed-rate factor) of one grouting campaign.
+
+    u ~ N(mean, sd) clipped to [min, max], f ~ U(loss_min, loss_max), n ~ U{months_min..
+    months_max}, r ~ U(rate_min, rate_max), drawn in that order. The normal and uniform
+    draws are made as numpy's ``rng.normal(loc, scale)`` and ``rng.uniform(low, high)`` make
+    them, loc + scale z (z = ``rng.standard_normal()``) and low + (high - low) v
+    (v = ``rng.random()``): the same numbers from the same stream, with less per-call overhead
+    (tests/test_env_step_speed_kernels.py)."""
+    u = spec.grout_uplift_mean_m + spec.grout_uplift_sd_m * rng.standard_normal()
     u = min(max(u, spec.grout_uplift_min_m), spec.grout_uplift_max_m)   # np.clip, on a float
+    lo, hi = spec.grout_loss_fraction_min, spec.grout_loss_fraction_max
+    f = lo + (hi - lo) * rng.random()
+    n = int(rng.integers(spec.grout_loss_months_min, spec.grout_loss_months_max + 1))
+    lo, hi = spec.grout_rate_factor_min, spec.grout_rate_factor_max
+    r = lo + (hi - lo) * rng.random()
+    return u, f, n, r
+
+
+def draw_campaign_reference(spec: WorksSpec, rng: np.random.Generator
+                            ) -> tuple[float, float, int, float]:
+    """:func:`draw_campaign` by numpy's ``normal`` / ``uniform`` / ``integers`` (the tests
+    compare the two)."""
+    u = float(rng.normal(spec.grout_uplift_mean_m, spec.grout_uplift_sd_m))
+    u = min(max(u, spec.grout_uplift_min_m), spec.grout_uplift_max_m)
     f = float(rng.uniform(spec.grout_loss_fraction_min, spec.grout_loss_fraction_max))
     n = int(rng.integers(spec.grout_loss_months_min, spec.grout_loss_months_max + 1))
     r = float(rng.uniform(spec.grout_rate_factor_min, spec.grout_rate_factor_max))
@@ -114,7 +135,7 @@ def grout_weights(taper_points: int, n_left: int, n_inside: int, n_right: int) -
 
 
 @jit
-def _cells(change, cell_points, threshold):
+def _cells(change: np.ndarray, cell_points: int, threshold: float):
     """:func:`tunnelgym.costs.cells_touched` of change (cells of ``cell_points`` samples whose
     largest |change| exceeds ``threshold``, a last partial cell included)."""
     n = change.shape[0]
@@ -131,7 +152,8 @@ def _cells(change, cell_points, threshold):
 
 
 @jit
-def _shim_kernel(dev, old, new, i0, i1, reserve, ramp, cell_points, threshold):
+def _shim_kernel(dev: np.ndarray, old: np.ndarray, new: np.ndarray, i0: int, i1: int,
+                 reserve: float, ramp: np.ndarray, cell_points: int, threshold: float):
     """new (a copy of old) after shimming [i0, i1) as :func:`shim_profile`; returns the cells
     touched inside the section (of new - old)."""
     for j in range(i1 - i0):
@@ -163,7 +185,8 @@ def _shim_kernel(dev, old, new, i0, i1, reserve, ramp, cell_points, threshold):
 
 
 @jit
-def _grout_kernel(settlement, regional, lo, hi, w, uplift, lift):
+def _grout_kernel(settlement: np.ndarray, regional: np.ndarray, lo: int, hi: int, w: np.ndarray,
+                  uplift: float, lift: np.ndarray):
     """lift = the campaign's uplift over [lo, hi) as :func:`grout_lift` (of the local settlement
     settlement - regional, weights w); returns its largest value."""
     peak = 0.0
@@ -187,6 +210,52 @@ def _grout_kernel(settlement, regional, lo, hi, w, uplift, lift):
         if j == 0 or lift[j] > best:
             best = lift[j]
     return best
+
+
+@jit
+def _grout_apply(settlement: np.ndarray, regional: np.ndarray, lo: int, hi: int, w: np.ndarray,
+                 uplift_m: float, loss_factor: float, i0: int, i1: int, cell_points: int,
+                 threshold: float, centre: np.ndarray, x_lo: float, x_hi: float,
+                 rate: float, lift: np.ndarray, loss: np.ndarray, uplift: np.ndarray,
+                 multiplier: np.ndarray):
+    """One grouting campaign on the line's arrays, in one kernel:
+
+    * lift (hi - lo,) = :func:`_grout_kernel` (:func:`grout_lift` of settlement - regional);
+    * uplift[lo:hi] += lift, loss = lift x loss_factor (the monthly loss, f / n);
+    * multiplier[k] *= rate for the troughs centred in [x_lo, x_hi)
+      (:meth:`~tunnelgym.settlement_process.SettlementProcess.troughs_in`);
+
+    returns (largest lift, cells touched inside the section: :func:`_cells` of
+    lift[i0 - lo:i1 - lo])."""
+    top = _grout_kernel(settlement, regional, lo, hi, w, uplift_m, lift)
+    for j in range(hi - lo):
+        uplift[lo + j] += lift[j]
+        loss[j] = lift[j] * loss_factor
+    for k in range(centre.shape[0]):
+        if centre[k] >= x_lo and centre[k] < x_hi:
+            multiplier[k] *= rate
+    return top, _cells(lift[i0 - lo:i1 - lo], cell_points, threshold)
+
+
+def grout_apply(settlement_m: np.ndarray, regional_m: np.ndarray, uplift_m: np.ndarray,
+                i0: int, i1: int, lift_m: float, taper_points: int, loss_factor: float,
+                cell_points: int, threshold_m: float, centre_m: np.ndarray, x_lo_m: float,
+                x_hi_m: float, rate_factor: float, multiplier: np.ndarray
+                ) -> tuple[int, np.ndarray, np.ndarray, float, int]:
+    """A grouting campaign on section [i0, i1) (see :func:`_grout_apply`): adds the uplift
+    profile of :func:`grout_section` to ``uplift_m`` and multiplies the rate ``multiplier``
+    of the troughs centred in [x_lo_m, x_hi_m) by ``rate_factor`` (both in place). Returns
+    (first index, uplift profile, its monthly loss = profile x loss_factor, largest uplift,
+    cells touched inside the section), the numbers of :func:`grout_section`, numpy's
+    in-place add and product and :func:`cells_touched_fast`."""
+    lo = max(0, i0 - taper_points)
+    hi = min(settlement_m.size, i1 + taper_points)
+    w = grout_weights(taper_points, i0 - lo, i1 - i0, hi - i1)
+    lift, loss = np.empty(hi - lo), np.empty(hi - lo)
+    top, cells = _grout_apply(settlement_m, regional_m, lo, hi, w, lift_m, loss_factor, i0, i1,
+                              cell_points, threshold_m, centre_m, x_lo_m, x_hi_m, rate_factor,
+                              lift, loss, uplift_m, multiplier)
+    return lo, lift, loss, float(top), int(cells)
 
 
 def shim_section(rail_settled_m: np.ndarray, regional_m: np.ndarray, old_shim_m: np.ndarray,

@@ -14,13 +14,18 @@ and :func:`solver.sweeps.surfaces.compute_surface` are built on it.
 from __future__ import annotations
 
 import warnings
-from typing import Any, Iterable
+from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 from ..model import MODES
 from ..params import ModelParams
 from ..simulate import SPEED_RANGE_KMH
 from ..validation import check_range
 from .parallel import default_workers, executor_kind, make_executor, run_tasks, warm_worker
+
+if TYPE_CHECKING:
+    import concurrent.futures as cf
+
+    from .result_cache import ResultCache
 
 __all__ = ["run_cells", "validate_common"]
 
@@ -34,7 +39,7 @@ def _check_grid(name: str, values: Iterable[float], low: float, high: float) -> 
     return vals
 
 
-def validate_common(speeds_kmh, wavelengths_m, mode: str,
+def validate_common(speeds_kmh: Iterable[float], wavelengths_m: Iterable[float], mode: str,
                     extra_modes: tuple[str, ...] = ()) -> tuple[list[float], list[float]]:
     """(speeds, wavelengths) of a sweep's grid as float lists, checked: each non-empty, without
     duplicates, speeds in :data:`solver.simulate.SPEED_RANGE_KMH`, wavelengths 0.5-2000 m, and
@@ -47,10 +52,10 @@ def validate_common(speeds_kmh, wavelengths_m, mode: str,
     return speeds, waves
 
 
-def run_cells(fn, tasks: list, *, cache, executor=None, workers: int | None = None,
-              dask_address: Any = None, progress: bool = False, desc: str | None = None,
-              params: ModelParams | None = None, mode: str = "full",
-              to_dict=None, from_dict=None) -> tuple[list, int, str]:
+def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_dict: Callable[[Any], Any],
+              from_dict: Callable[[Any], Any], executor: cf.Executor | None = None,
+              workers: int | None = None, dask_address: Any = None, progress: bool = False,
+              desc: str | None = None, params: ModelParams | None = None, mode: str = "full") -> tuple[list, int, str]:
     """Results of ``fn(task)`` for every task, from the per-task cache or computed in parallel.
 
     ``fn``: the module-level cell function (picklable); ``tasks``: cells with

@@ -122,7 +122,7 @@ class InProcessExecutor(cf.Executor):
         if initializer is not None:
             initializer(*initargs)
 
-    def submit(self, fn, /, *args, **kwargs) -> cf.Future:  # noqa: D401 - Executor API
+    def submit(self, fn: Callable[..., Any], /, *args, **kwargs) -> cf.Future:  # noqa: D401 - Executor API
         if self._shutdown:
             raise RuntimeError("cannot schedule new futures after shutdown")
         fut: cf.Future = cf.Future()
@@ -206,7 +206,8 @@ def _other_threads() -> list[threading.Thread]:
 
 
 @contextlib.contextmanager
-def _dask_executor(address: Any, initializer, initargs) -> Iterator[cf.Executor]:
+def _dask_executor(address: Any, initializer: Callable[..., Any] | None,
+                   initargs: tuple) -> Iterator[cf.Executor]:
     try:
         from distributed import Client
     except ImportError:  # pragma: no cover - optional dependency

@@ -542,7 +542,7 @@ class ThresholdTable:
             cz = self.causes(name)
             for i, _v in enumerate(self.speeds_kmh):
                 for j, _s in enumerate(self.wavelengths_m):
-                    def num(x):
+                    def num(x: float):
                         return "" if not np.isfinite(x) else f"{float(x):.6g}"
                     per_seed = ";".join("" if np.isnan(x) else f"{x:.6g}" for x in d[i, j])
                     causes = sorted({c for c in cz[i, j] if c})
