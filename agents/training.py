@@ -58,7 +58,8 @@ RESIDUAL_POLICY = "ResidualPolicy"
 _ARCHITECTURES = {"MlpPolicy": "mlp", SECTION_POLICY: "sections", RESIDUAL_POLICY: "residual"}
 
 VEC_ENVS = ("dummy", "subproc")
-_EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate")
+_EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate",
+               "critic_warmup_steps")
 _CKPT = re.compile(r"^ckpt_(\d+)\.zip$")
 _EVAL_COLUMNS = ("timesteps", "mean_cost", "se_cost", "n_episodes", "mean_safety_incidents",
                  "mean_comfort_exceedances", "wall_time_s")
@@ -301,6 +302,8 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
             # the distributions' argument checks are off during training (:func:`_fast_distributions`):
             # a diverged update is caught here, by name, before its weights act
             check_finite_weights(self.model.policy, self.num_timesteps)
+            # the update after this rollout moves only the critic while in the warm-up
+            freeze_actor(self.model.policy, self.num_timesteps < cfg["critic_warmup_steps"])
 
         def _on_training_end(self) -> None:
             if self.bar is not None:
@@ -350,6 +353,21 @@ def init_weights_from(model: Any, path: str | os.PathLike) -> dict[str, Any]:
         vn.obs_rms.mean, vn.obs_rms.var = mean.copy(), np.asarray(norm["var"], float).copy()
         vn.obs_rms.count = float(norm["count"])
     return {"path": str(path), "env_id": meta["env_id"], "tensors": len(got)}
+
+
+def actor_parameters(policy: Any) -> list[Any]:
+    """The parameters that shape the action distribution: the actor trunk
+    (``mlp_extractor.policy_net``), the action net and, for a residual policy, its prior scale."""
+    params = list(policy.mlp_extractor.policy_net.parameters()) + list(policy.action_net.parameters())
+    prior = getattr(policy, "prior_logit", None)
+    return params + ([prior] if prior is not None else [])
+
+
+def freeze_actor(policy: Any, frozen: bool) -> None:
+    """Stop (``frozen``) or resume gradient updates of :func:`actor_parameters`: a frozen
+    parameter gets no gradient, so Adam leaves it (and its moments) as they are."""
+    for p in actor_parameters(policy):
+        p.requires_grad_(not frozen)
 
 
 class TrainingDivergedError(ArithmeticError):
@@ -478,11 +496,14 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     elif "teacher" in policy_kwargs or "prior_logit" in policy_kwargs:
         raise ValueError(f"policy_kwargs.teacher / prior_logit are for policy: {RESIDUAL_POLICY}, not {policy_name}")
 
+    warmup = hp.get("critic_warmup_steps", 0)
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ValueError(f"critic_warmup_steps={warmup!r} is invalid: must be an integer >= 0 (env steps)")
     run_dir = Path(out_dir)
     cfg = {"algo": algo, "env_id": env_id, "env_kwargs": dict(env_kwargs or {}), "seed": seed, "n_envs": n_envs,
            "timesteps": timesteps, "hyperparameters": hp, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
            "eval_seed": eval_seed, "checkpoint_freq": checkpoint_freq, "keep_checkpoints": keep_checkpoints,
-           "vec": vec}
+           "vec": vec, "critic_warmup_steps": warmup}
     if init_from is not None:
         if pretrain is not None:
             raise ValueError("init_from and pretrain are exclusive: start from a saved policy or clone one")
@@ -602,5 +623,6 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
 
 
 __all__ = ["train", "TrainResult", "TrainingDivergedError", "check_finite_weights", "init_weights_from",
+           "freeze_actor", "actor_parameters",
            "load_hyperparameters", "make_training_env", "latest_checkpoint", "save_checkpoint", "read_learning_curve",
            "VEC_ENVS"]

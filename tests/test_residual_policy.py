@@ -153,3 +153,32 @@ def test_make_training_env_keeps_raw_observations_for_the_teacher():
     o = venv.reset()
     env = gym.make(SMALL, **KW)
     np.testing.assert_array_equal(o[0], env.reset(seed=0)[0])
+
+
+def test_critic_warmup_freezes_the_actor_only(tmp_path, monkeypatch):
+    import agents.training as training
+
+    snapshots = []
+    original = training.freeze_actor
+
+    def spy(policy, frozen):
+        original(policy, frozen)
+        snapshots.append((frozen, {k: v.detach().clone() for k, v in policy.state_dict().items()}))
+
+    monkeypatch.setattr(training, "freeze_actor", spy)
+    hp = {"policy": "ResidualPolicy", "n_steps": 12, "batch_size": 12, "n_epochs": 2, "critic_warmup_steps": 48,
+          "policy_kwargs": {"net_arch": [16], "activation_fn": "tanh", "teacher": TEACHER},
+          "normalize": {"norm_obs": False, "norm_reward": True}}
+    train("maskable-ppo", SMALL, 96, 0, tmp_path / "run", n_envs=2, hyperparams=hp, env_kwargs=KW, eval_freq=0,
+          eval_episodes=1, progress=False, tensorboard=False, torch_threads=1)
+    assert [f for f, _ in snapshots] == [True, True, False, False]  # rollouts of 24 steps: 0, 24 | 48, 72
+    actor = [k for k in snapshots[0][1] if k.startswith(("action_net", "mlp_extractor.policy_net", "prior_logit"))]
+    critic = [k for k in snapshots[0][1] if k.startswith(("value_net", "mlp_extractor.value_net"))]
+    assert actor and critic
+    a, b, c = snapshots[0][1], snapshots[2][1], snapshots[3][1]   # before training, after warm-up, after more
+    assert all(torch.equal(a[k], b[k]) for k in actor)            # the warm-up moved no actor weight
+    assert any(not torch.equal(a[k], b[k]) for k in critic)       # but the critic
+    assert any(not torch.equal(b[k], c[k]) for k in actor)        # and the actor moves after it
+    with pytest.raises(ValueError, match="critic_warmup_steps=-1 is invalid"):
+        train("maskable-ppo", SMALL, 24, 0, tmp_path / "bad", n_envs=2, hyperparams=dict(hp, critic_warmup_steps=-1),
+              progress=False)

@@ -12,8 +12,11 @@
 #                             results"), prior_logit 4 with lin_1e-4 / 5 epochs / clip 0.1 never moved the
 #                             deterministic policy off the teacher in 200k steps; prior_logit 2 drifted far
 #                             from it and cost more
+#   critic_warmup_steps 50000 only the critic learns for the first 50k steps (the shipped standard-env policy's
+#                             recipe; its critic judges the teacher's own behaviour when the actor starts)
 default: &default
   policy: ResidualPolicy
+  critic_warmup_steps: 50000
   n_envs: 8
   n_timesteps: 500000
   n_steps: 256

@@ -5,6 +5,7 @@
 #   normalize    VecNormalize of observations and rewards (true/false, or a mapping of its kwargs)
 #   policy_kwargs  net_arch (list or {pi: [...], vf: [...]}), activation_fn (tanh, relu, elu, ...)
 #   learning_rate  a number or "lin_<number>" (linear decay to 0 over the run)
+#   critic_warmup_steps  env steps during which only the critic learns (the actor frozen; default 0)
 # Starting points: the zoo's PPO defaults for small MLP control tasks (n_steps * n_envs = 2048
 # transitions per update, gamma 0.99 for a 120-month episode, gae 0.95, clip 0.2), with a wider
 # net for the 37- to 361-dimensional observations and ent_coef 0.01 against early collapse onto
