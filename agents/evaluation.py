@@ -240,7 +240,8 @@ def bootstrap_ci(values: Any, confidence_level: float = 0.95, n_resamples: int =
     non-finite BCa interval (degenerate resamples) falls back to the percentile method.
     Resamples (and BCa's jackknife) are computed in batches of at most :data:`BOOTSTRAP_BLOCK`
     values: the same draws and interval as one block (the generator fills them in the same
-    order), 8x faster for 10,000 episodes (0.9 s against 7.5 s, and 80 MB instead of 1.6 GB).
+    order), 8x faster for 10,000 episodes (0.9 s against 7.5 s; one block holds 9,999 x 10,000
+    float64 resamples, 0.8 GB an array, a batch 8 MB).
     """
     x = np.asarray(values, float).ravel()
     if not 0.0 < confidence_level < 1.0:

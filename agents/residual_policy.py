@@ -84,6 +84,7 @@ class _ResidualMixin:
         self.teacher: HeuristicPolicy = HEURISTICS[self._teacher_spec["heuristic"]](
             self.observation_space, self.action_space, **self._teacher_spec["params"])
         self._offsets = th.as_tensor(np.concatenate([[0], np.cumsum(self.action_space.nvec)[:-1]]), dtype=th.long)
+        self._n_logits = int(np.sum(self.action_space.nvec))
         self._obs: th.Tensor | None = None
 
     def _build(self, lr_schedule: Any) -> None:
@@ -106,7 +107,7 @@ class _ResidualMixin:
         m = None if masks is None else np.asarray(masks, dtype=bool).reshape(x.shape[0], -1)
         actions, _ = self.teacher.predict(x, action_masks=m)
         idx = th.as_tensor(actions, dtype=th.long, device=obs.device) + self._offsets.to(obs.device)
-        out = th.zeros(obs.shape[0], int(np.sum(self.action_space.nvec)), device=obs.device)
+        out = th.zeros(obs.shape[0], self._n_logits, device=obs.device)
         return out.scatter_(1, idx, 1.0)
 
     def _get_action_dist_from_latent(self, latent_pi: th.Tensor) -> Any:

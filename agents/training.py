@@ -339,17 +339,18 @@ def init_weights_from(model: Any, path: str | os.PathLike) -> dict[str, Any]:
         raise ValueError(f"{where}: tensor {k!r} is {got.get(k)} in the saved policy and {want.get(k)} in "
                          f"the run's ({len(bad)} differ): train with the saved policy's net_arch (only a "
                          f"SectionPolicy carries over to an env with another number of sections)")
-    model.policy.load_state_dict(saved.policy.state_dict(), strict=True)
     vn = model.get_vec_normalize_env()
     norm = meta.get("normalization")
     if (vn is not None and vn.norm_obs) != (norm is not None):
         raise ValueError(f"{where}: the saved policy was trained {'with' if norm else 'without'} observation "
                          f"normalisation, the run {'uses' if vn is not None and vn.norm_obs else 'does not use'} it")
-    if norm is not None:
-        mean = np.asarray(norm["mean"], float)
-        if mean.shape != vn.obs_rms.mean.shape:
-            raise ValueError(f"{where}: its observation statistics have shape {mean.shape}, the env's "
-                             f"{vn.obs_rms.mean.shape}")
+    mean = None if norm is None else np.asarray(norm["mean"], float)
+    if mean is not None and mean.shape != vn.obs_rms.mean.shape:
+        raise ValueError(f"{where}: its observation statistics have shape {mean.shape}, the env's "
+                         f"{vn.obs_rms.mean.shape}")
+    # checked everything: only now change the model
+    model.policy.load_state_dict(saved.policy.state_dict(), strict=True)
+    if mean is not None:
         vn.obs_rms.mean, vn.obs_rms.var = mean.copy(), np.asarray(norm["var"], float).copy()
         vn.obs_rms.count = float(norm["count"])
     return {"path": str(path), "env_id": meta["env_id"], "tensors": len(got)}
