@@ -25,6 +25,7 @@ import numpy as np
 from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 from scipy import stats as sps
 
+from solver.config import jit
 from tunnelgym.env import TunnelMaintenanceEnv
 
 METRICS = ("cost", "comfort_exceedances", "safety_incidents", "restricted_section_months",
@@ -102,18 +103,51 @@ def _direct_stepping(env: gym.Env) -> tuple[bool, int | None]:
 
 
 @contextlib.contextmanager
-def _without_info_profiles(base: Any, direct: bool) -> Iterator[None]:
-    """The base env's ``info_profiles`` off while its infos reach nothing but this harness
-    (direct stepping: no wrapper reads them), restored afterwards; the two profile arrays are
-    the largest part of an ``info`` and not used here."""
-    if not direct or not getattr(base, "info_profiles", False):
+def _harness_info(base: Any, direct: bool) -> Iterator[None]:
+    """While the base env's infos reach nothing but this harness (direct stepping: no wrapper
+    reads them), its ``lean_info`` on (the five entries read here, not copied, so without the
+    two profile arrays of ``info_profiles`` either); restored afterwards."""
+    if not direct or not hasattr(base, "lean_info"):
         yield
         return
-    base.info_profiles = False
+    before = base.lean_info
+    base.lean_info = True
     try:
         yield
     finally:
-        base.info_profiles = True
+        base.lean_info = before
+
+
+@jit
+def _step_counts(acc: np.ndarray, acc_limit: float, speed: np.ndarray, line_speed: float,
+                 works: np.ndarray):
+    """(sections with acc > acc_limit, sections with speed < line_speed, works != 0): one
+    step's comfort exceedances, restricted sections and works."""
+    comfort = 0
+    for i in range(acc.shape[0]):
+        if acc[i] > acc_limit:
+            comfort += 1
+    restricted = 0
+    for i in range(speed.shape[0]):
+        if speed[i] < line_speed:
+            restricted += 1
+    n_works = 0
+    for i in range(works.shape[0]):
+        if works[i] != 0:
+            n_works += 1
+    return comfort, restricted, n_works
+
+
+def _counts_of(info: dict[str, Any], acc_limit: float, line_speed: float) -> tuple[int, int, int]:
+    """:func:`_step_counts` of a step's ``info`` (any array-likes: as 1-D float / int arrays)."""
+    acc, speed, works = info["indices"]["car_body_acc"], info["speed_kmh"], info["works"]
+    if not (type(acc) is np.ndarray and acc.dtype == np.float64 and acc.ndim == 1):
+        acc = np.asarray(acc, np.float64).reshape(-1)
+    if not (type(speed) is np.ndarray and speed.dtype == np.float64 and speed.ndim == 1):
+        speed = np.asarray(speed, np.float64).reshape(-1)
+    if not (type(works) is np.ndarray and works.dtype == np.int64 and works.ndim == 1):
+        works = np.asarray(works).reshape(-1).astype(np.int64)
+    return _step_counts(acc, acc_limit, speed, line_speed, works)
 
 
 def _run_episodes(env: gym.Env, step: Callable[[np.ndarray], tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]],
@@ -123,10 +157,13 @@ def _run_episodes(env: gym.Env, step: Callable[[np.ndarray], tuple[Any, Supports
     """The episodes' statistics into ``out``: episode ``ep`` reset through ``env`` with seed
     ``seed + ep``, stepped with ``step`` (the wrapped env's, or the base env's with the time
     limit ``max_steps`` counted here as :class:`gymnasium.wrappers.TimeLimit` counts it)."""
-    count_nonzero = np.count_nonzero
+    first = np.ones(1, bool)
+    later = np.zeros(1, bool)
+    first.setflags(write=False)
+    later.setflags(write=False)
     for ep in range(n_episodes):
         obs, info = env.reset(seed=seed + ep)
-        state, start = None, np.ones(1, bool)
+        state, start = None, first
         cost = 0.0
         comfort = incidents = restricted = works = steps = 0
         while True:
@@ -135,8 +172,9 @@ def _run_episodes(env: gym.Env, step: Callable[[np.ndarray], tuple[Any, Supports
                                         deterministic=deterministic, action_masks=masks_of())
             else:
                 action, state = predict(obs, state=state, episode_start=start, deterministic=deterministic)
-            start = np.zeros(1, bool)
-            action = np.asarray(action)
+            start = later
+            if type(action) is not np.ndarray:
+                action = np.asarray(action)
             if action.ndim == 2 and action.shape[0] == 1:
                 action = action[0]
             obs, reward, terminated, truncated, info = step(action)
@@ -144,10 +182,11 @@ def _run_episodes(env: gym.Env, step: Callable[[np.ndarray], tuple[Any, Supports
             if max_steps is not None and steps >= max_steps:
                 truncated = True
             cost -= float(reward)
-            comfort += count_nonzero(np.asarray(info["indices"]["car_body_acc"]) > acc_limit)
+            c, r, w = _counts_of(info, acc_limit, line_speed)
+            comfort += c
             incidents += len(info["incidents"])
-            restricted += count_nonzero(np.asarray(info["speed_kmh"]) < line_speed)
-            works += count_nonzero(np.asarray(info["works"]))
+            restricted += r
+            works += w
             if terminated or truncated:
                 break
         out["cost"][ep] = cost
@@ -174,8 +213,8 @@ def evaluate_policy_episodes(policy: Any, env_id_or_factory: str | Callable[...,
     A :class:`~tunnelgym.env.TunnelMaintenanceEnv` under only ``gymnasium.make``'s passive
     wrappers (time limit, order enforcing, passive checker) is reset through the wrappers and
     stepped directly, the time limit counted here as the wrapper counts it, and its infos
-    leave out the two profile arrays (``info_profiles`` off during the run, restored after):
-    the same episodes and statistics to the bit, ~4 % less time a step. Any other wrapper
+    hold only what is counted here, not copied (``lean_info`` on during the run, restored
+    after): the same episodes and statistics to the bit, in less time. Any other wrapper
     (it might read or change what a step returns) gets the plain ``env.step`` loop.
     """
     if not callable(getattr(policy, "predict", None)):
@@ -219,7 +258,7 @@ def evaluate_on_env(policy: Any, env: gym.Env, n_episodes: int, seed: int, deter
     safety = base.scenario.safety
     line_speed = float(base.levels_kmh[0])
     direct, max_steps = _direct_stepping(env)
-    with _without_info_profiles(base, direct):
+    with _harness_info(base, direct):
         _run_episodes(env, base.step if direct else env.step, max_steps if direct else None,
                       policy.predict, masks_of, deterministic, seed, n_episodes,
                       safety.car_body_acc_limit_m_s2, line_speed, out)

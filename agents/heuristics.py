@@ -189,7 +189,9 @@ class HeuristicPolicy:
         if action_masks is None:
             masks = self._all_allowed
         else:
-            m = np.asarray(action_masks, dtype=bool)
+            m = action_masks
+            if type(m) is not np.ndarray or m.dtype != np.bool_:
+                m = np.asarray(action_masks, dtype=bool)
             if m.shape == (mwidth,):
                 masks = m[None, :]                       # one mask for every row
             elif m.shape == (k, mwidth):
@@ -222,13 +224,22 @@ class HeuristicPolicy:
         """:meth:`_act_one` of every row in :func:`_act_kernel`; None if a row holds a NaN.
         ``batch`` (k, 9 n + 1) float32 or float64 (float32 is exact as float64 in the kernel),
         ``masks`` (k or 1, n (L + 3)) bool."""
-        p = self.params
-        pvec = np.array([_MM_CHORD, _MM_DEPTH, SINCE_GROUTING_SCALE_MONTHS]
-                        + [p[key] for key in type(self)._KERNEL[1]], float)
+        pvec, capacity = self._kernel_params()
         out = np.empty((batch.shape[0], 2 * self.n_sections), np.int64)
         ok = _act_kernel(self._fast_kind, np.ascontiguousarray(batch), np.ascontiguousarray(masks),
-                         self.n_sections, self.n_levels, _FEATURE_COLUMNS, pvec, int(p["capacity"]), out)
+                         self.n_sections, self.n_levels, _FEATURE_COLUMNS, pvec, capacity, out)
         return out if ok else None
+
+    def _kernel_params(self) -> tuple[np.ndarray, int]:
+        """(:func:`_act_kernel`'s parameter vector, capacity) of :attr:`params`, kept while the
+        parameters are equal to those it was made of (an edited ``params`` is seen)."""
+        p = self.params
+        kept = self.__dict__.get("_kernel_args")
+        if kept is None or kept[0] != p:
+            pvec = np.array([_MM_CHORD, _MM_DEPTH, SINCE_GROUTING_SCALE_MONTHS]
+                            + [p[key] for key in type(self)._KERNEL[1]], float)
+            kept = self._kernel_args = (dict(p), pvec, int(p["capacity"]))
+        return kept[1], kept[2]
 
     def __call__(self, observation: Any, action_masks: Any = None) -> np.ndarray:
         return self.predict(observation, action_masks=action_masks)[0]

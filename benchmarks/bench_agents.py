@@ -159,6 +159,7 @@ def bench_env_alone(env_id: str, actions: list[list[np.ndarray]], first_seed: in
     import gymnasium as gym
 
     base = gym.make(env_id, info_profiles=False).unwrapped
+    base.lean_info = True                   # the infos the harness asks for
     base.reset(seed=first_seed)
     t = time.perf_counter()
     for i, acts in enumerate(actions):

@@ -8,7 +8,7 @@
   full profiles (the evaluator path before :class:`solver.fast.LineEvaluator`);
 * the evaluation harness's loop (:mod:`agents.evaluation`): episodes of the
   threshold-maintenance heuristic (its actions recorded once, then replayed) on the base env
-  with ``info_profiles=False``, each reset by its seed, ms per step with the resets included,
+  with ``lean_info`` on (the harness's infos), each reset by its seed, ms per step with the resets included,
   against the same evaluate_rows baseline replaying the same actions in the same run;
 * the full time-domain evaluator: seconds per step of the Small env;
 * a vector env of 8 standard envs (gymnasium AsyncVectorEnv, 8 processes) on the machine's
@@ -122,6 +122,7 @@ def bench_fast(env_id: str, n_steps: int, repeat: int) -> dict:
 
 def _episode_env(env_id: str, baseline: bool) -> gym.Env:
     env = gym.make(env_id, info_profiles=False)
+    env.unwrapped.lean_info = True          # as agents.evaluation steps the base env
     if baseline:
         env.unwrapped._judge_sections = env.unwrapped._judge_sections_reference
     return env
@@ -275,7 +276,7 @@ def main() -> None:
     n_ep = 3 if args.quick else max(0, args.episodes)
     if n_ep:
         print(f"\nthreshold-maintenance episodes as the evaluation harness runs them (base env, "
-              f"info_profiles=False, resets included), {n_ep} per env, {rep} repetition(s)\n")
+              f"lean_info, resets included), {n_ep} per env, {rep} repetition(s)\n")
         print("| env | sections | steps per episode | ms per step | ratio to the evaluate_rows "
               "baseline (same run) |")
         print("|---|---|---|---|---|")

@@ -351,3 +351,47 @@ def test_info_profiles_false_leaves_out_only_the_profiles():
                 assert infos[0][k] == infos[1][k]
     with pytest.raises(ValueError, match="info_profiles"):
         TunnelMaintenanceEnv(n_sections=4, info_profiles="no")
+
+
+def test_lean_info_is_the_five_entries_of_the_full_info():
+    """lean_info=True: the same episode to the bit; info = month, indices, incidents,
+    speed_kmh, works, equal to the full info's (incidents included: a stopping scenario)."""
+    envs = [TunnelMaintenanceEnv(n_sections=4) for _ in range(2)]
+    envs[1].lean_info = True
+    rng = np.random.default_rng(5)
+    for seed in (3, 4):
+        obs = [e.reset(seed=seed)[0] for e in envs]
+        np.testing.assert_array_equal(obs[0], obs[1])
+        for a in _actions(envs[0], rng, 120):
+            out = [e.step(a) for e in envs]
+            np.testing.assert_array_equal(out[0][0], out[1][0])
+            assert out[0][1:4] == out[1][1:4]
+            full, lean = out[0][4], out[1][4]
+            assert set(lean) == {"month", "indices", "incidents", "speed_kmh", "works"}
+            assert lean["month"] == full["month"] and lean["incidents"] == full["incidents"]
+            for k in ("speed_kmh", "works"):
+                np.testing.assert_array_equal(lean[k], full[k])
+            assert set(lean["indices"]) == set(full["indices"])
+            for k in full["indices"]:
+                np.testing.assert_array_equal(lean["indices"][k], full["indices"][k])
+            np.testing.assert_array_equal(envs[0].action_masks(), envs[1].action_masks())
+            if out[0][2] or out[0][3]:
+                break
+
+
+def test_finish_step_counts_the_unsafe_sections():
+    """_finish_step's third result is the number of unsafe flags it set (incidents); the Q/P
+    limit at about its median here, so that some sections are unsafe and some not."""
+    env = TunnelMaintenanceEnv(n_sections=12, scenario={
+        "safety": {"terminate_on_incident": False, "derailment_coefficient_limit": 0.105}})
+    env.reset(seed=1)
+    seen = 0
+    for a in _actions(env, np.random.default_rng(0), 60):
+        info = env.step(a)[4]
+        seen += len(info["incidents"])
+        idx = info["indices"]
+        lim = env._limits
+        unsafe = ((idx["wheel_unloading"] > lim[1]) | (idx["derailment_coefficient"] > lim[2])
+                  | idx["contact_loss"])
+        assert info["incidents"] == np.flatnonzero(unsafe).tolist()
+    assert 0 < seen < 60 * 12

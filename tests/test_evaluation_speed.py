@@ -143,9 +143,58 @@ def test_other_wrappers_get_the_plain_loop():
     np.testing.assert_array_equal(doubled.cost, 2.0 * plain.cost)
     assert made[0].unwrapped.info_profiles                    # left as it was
 
+    assert not made[0].unwrapped.lean_info                    # never switched on there
+
     env = gym.make(SMALL, horizon_months=12)
-    evaluate_policy_episodes(pol, lambda **_: env, 1, 0)
+    seen = []
+
+    class Peeking:                                           # sees lean_info during the run
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            seen.append(env.unwrapped.lean_info)
+            return pol.predict(obs, state, episode_start, deterministic)
+
+    evaluate_policy_episodes(Peeking(), lambda **_: env, 1, 0)
+    assert seen and all(seen)                                # direct stepping: lean infos
     assert env.unwrapped.info_profiles                       # restored after the run
+    assert not env.unwrapped.lean_info
+
+
+def test_step_counts_equal_numpys():
+    """The harness's per-step counts = count_nonzero of the info's arrays (NaN, other dtypes,
+    lists)."""
+    from agents.evaluation import _counts_of
+
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        n = int(rng.integers(1, 30))
+        acc = rng.uniform(0.0, 2.0, n)
+        acc[rng.random(n) < 0.1] = np.nan
+        speed = rng.choice([80.0, 60.0, 45.0, 25.0], n)
+        works = rng.integers(0, 3, n)
+        if trial % 3 == 1:
+            acc, speed, works = acc.astype(np.float32), speed.astype(np.float32), works.astype(bool)
+        elif trial % 3 == 2:
+            acc, speed, works = acc.tolist(), speed.tolist(), works.tolist()
+        info = {"indices": {"car_body_acc": acc}, "speed_kmh": speed, "works": works}
+        ref = (int(np.count_nonzero(np.asarray(acc) > 0.9)),
+               int(np.count_nonzero(np.asarray(speed) < 80.0)),
+               int(np.count_nonzero(np.asarray(works))))
+        assert _counts_of(info, 0.9, 80.0) == ref
+
+
+def test_edited_heuristic_parameters_are_seen():
+    """The kernel's parameter vector is kept while params are unchanged, remade when edited."""
+    env = gym.make(STANDARD)
+    pol = ThresholdMaintenance.for_env(env)
+    obs = random_observations(np.random.default_rng(4), 64, 12, 4)
+    before = pol.predict(obs)[0]
+    assert (before[:, 1::2] == 1).any()                       # some shimming at 6 mm
+    pol.params["shim_chord_mm"] = 500.0                      # never
+    fresh = ThresholdMaintenance.for_env(env, shim_chord_mm=500.0)
+    after = pol.predict(obs)[0]
+    np.testing.assert_array_equal(after, fresh.predict(obs)[0])
+    assert not np.array_equal(after, before)
+    env.close()
 
 
 def test_time_limit_counted_as_the_wrapper_counts(reference_sampler):

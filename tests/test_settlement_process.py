@@ -93,3 +93,37 @@ def test_same_seed_same_settlement():
         np.random.seed(123)  # numpy's global generator must not matter
         b.step()
     np.testing.assert_array_equal(a.settlement_m(), b.settlement_m())
+
+
+@pytest.mark.parametrize("shape", [
+    [0.29] * 15,                                   # one run (the troughs present at the start)
+    [0.29] * 11 + [0.5, 0.7],                      # two troughs appended by events
+    [0.29] * 4 + [0.5] * 3 + [0.29] * 2 + [1e-300],
+    [0.3, 0.4, 0.3, 0.4, 0.3, 0.4, 0.3, 0.4, 0.3],  # more runs than ARRAY_DRAW_RUNS: one array call
+    [2.5],
+    [1.0, 1.0],                                     # shape 1: numpy's exponential branch
+    [0.3, np.nan, np.nan],                          # NaN: numpy draws NaN, no error
+])
+def test_standard_gamma_runs_are_numpys_draws(shape):
+    """standard_gamma_runs = rng.standard_gamma(shape): the same numbers, and the generator
+    left in the same state (the next draws agree)."""
+    from tunnelgym.settlement_process import standard_gamma_runs
+
+    a, b = np.random.default_rng(11), np.random.default_rng(11)
+    s = np.array(shape)
+    got = standard_gamma_runs(a, s)
+    ref = b.standard_gamma(s)
+    assert got.shape == ref.shape and got.dtype == ref.dtype
+    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(a.random(5), b.random(5))
+
+
+def test_standard_gamma_runs_of_nothing_and_bad_shapes():
+    from tunnelgym.settlement_process import standard_gamma_runs
+
+    assert standard_gamma_runs(np.random.default_rng(0), np.zeros(0)).shape == (0,)
+    for bad in ([0.3, -1.0], [-1.0, -1.0]):
+        with pytest.raises(ValueError):
+            np.random.default_rng(0).standard_gamma(np.array(bad))
+        with pytest.raises(ValueError):
+            standard_gamma_runs(np.random.default_rng(0), np.array(bad))

@@ -128,11 +128,19 @@ class TunnelMaintenanceEnv(gym.Env):
     | ``render_mode`` | ``None``, ``"rgb_array"`` (settlement, rail profile, speed limits, works, indices against their limits) or ``"ansi"`` (a text table) |
     | ``info_profiles`` | ``True``: ``info`` holds ``settlement`` and ``rail_profile`` (``(n_sections, points)`` float64 each, 96 % of a pickled ``info``); ``False`` leaves these two out (for vector envs whose workers pickle every ``info``; the whole line's arrays stay readable as ``env.unwrapped.settlement_m`` / ``rail_m``) |
 
+    The attribute ``lean_info`` (default ``False``; not an argument) is for a harness that steps
+    the base env itself and reads nothing of ``info`` but ``month``, ``indices``, ``incidents``,
+    ``speed_kmh`` and ``works`` (:mod:`agents.evaluation`): ``True`` makes ``info`` these five
+    alone, the arrays the env's own (not copies: read them before the next step, never write
+    them); the episode is the same to the bit.
+
     ## Version History
     * v0: initial version.
     """  # noqa: E501 (rows of the markdown table above cannot wrap)
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
+    #: ``info`` of the five entries a harness reads, not copied (see the class docstring)
+    lean_info: bool = False
 
     def __init__(self, n_sections: int = 12, horizon_months: int = 120,
                  scenario: Any = "default", evaluator: str = "fast", workers: int = 1,
@@ -348,33 +356,30 @@ class TunnelMaintenanceEnv(gym.Env):
         self._indices = self._judge_sections()
         # the levelling survey (:meth:`_measure`), delay, exceedances, the next mask and the
         # observation's features: one kernel
-        mo = sc.monitoring
         normal = self.np_random.standard_normal(self._survey_index.size)
         depth, chord, growth = np.empty((3, n))
         obs, table = self._new_observation()
         mask = np.empty((n, L + 3), np.bool_)
         unsafe = np.empty(n, np.bool_)
         speed_kmh = np.empty(n)
-        idx, w, dl = self._indices, sc.works, self._delay
-        n_comfort, delay_s = _finish_step(
-            self.rail_m, self._survey_index, mo.levelling_noise_m, normal, self._pps,
-            mo.growth_smoothing, self._growth, self.measured_depth_m, depth, chord, growth,
+        idx, dl = self._indices, self._delay
+        n_comfort, delay_s, n_unsafe = _finish_step(
+            self.rail_m, normal, self._growth, self.measured_depth_m, depth, chord, growth,
             idx["car_body_acc"], idx["wheel_unloading"], idx["derailment_coefficient"],
-            idx["contact_loss"], self._limits, speed, self.levels_kmh, speed_kmh, dl.table,
-            dl.line_kmh, self._shim_reserve(), w.shim_min_reserve_m, self.grouted_since_shim,
-            self.months_since_grouting, w.grout_min_interval_months, cap, float(self._speed_div),
-            w.shim_reserve_m, SINCE_GROUTING_SCALE_MONTHS, FEATURE_SCALE["depth"],
-            FEATURE_SCALE["chord_offset"], FEATURE_SCALE["growth"], self._feature_low,
-            self._feature_high, unsafe, mask, table)
+            idx["contact_loss"], speed, speed_kmh, self._shim_reserve(), self.grouted_since_shim,
+            self.months_since_grouting, unsafe, mask, table,
+            *(self.__dict__.get("_finish_consts") or self._finish_consts_of()))
         self._growth, self.measured_depth_m, self.measured_chord_m = growth, depth, chord
         costs["delay"] = delay_s * dl.per_second
         sf = sc.safety
         costs["comfort"] = comfort_cost_of_count(n_comfort, sc.costs)
-        incidents = unsafe.nonzero()[0].tolist()
+        incidents = unsafe.nonzero()[0].tolist() if n_unsafe else []
         costs["safety"] = len(incidents) * sf.incident_penalty_cny
         unit = sc.costs.reward_unit_cny
-        parts = {k: -v / unit for k, v in costs.items()}
-        reward = float(sum(parts.values()))
+        pw, pd = -costs["works"] / unit, -costs["delay"] / unit
+        pc, ps = -costs["comfort"] / unit, -costs["safety"] / unit
+        parts = {"works": pw, "delay": pd, "comfort": pc, "safety": ps}
+        reward = float(0 + pw + pd + pc + ps)        # = sum(parts.values()), the same order
         terminated = bool(incidents) and sf.terminate_on_incident
         truncated = self.month >= self.horizon_months and not terminated
         self.last_works = works
@@ -434,6 +439,20 @@ class TunnelMaintenanceEnv(gym.Env):
         if _profiles(p.regional_m, p.local_m, self.uplift_m, self.shim_m, kg, period, set_step,
                      half, self.settlement_m, self.rail_settled_m, self.rail_m) >= 0:
             self.rail_operator.apply(self.settlement_m)   # raises, naming the bad value
+
+    def _finish_consts_of(self) -> tuple:
+        """The arguments of :func:`_finish_step` after ``table``: the scenario's constants,
+        kept (the scenario does not change after construction)."""
+        sc = self.scenario
+        mo, w, dl = sc.monitoring, sc.works, self._delay
+        self._finish_consts = (
+            self._survey_index, mo.levelling_noise_m, self._pps, mo.growth_smoothing,
+            self._limits, self.levels_kmh, dl.table, dl.line_kmh, w.shim_min_reserve_m,
+            w.grout_min_interval_months, w.capacity_per_month, float(self._speed_div),
+            w.shim_reserve_m, SINCE_GROUTING_SCALE_MONTHS, FEATURE_SCALE["depth"],
+            FEATURE_SCALE["chord_offset"], FEATURE_SCALE["growth"], self._feature_low,
+            self._feature_high)
+        return self._finish_consts
 
     def _rail_kernel_args(self) -> tuple:
         """:attr:`RailDeformationOperator.kernel_args` of :attr:`rail_operator`, kept."""
@@ -585,10 +604,12 @@ class TunnelMaintenanceEnv(gym.Env):
         rng = self.np_random
         cost = 0.0
         reg = self.process.regional_m
-        for i in works.nonzero()[0].tolist():
-            i0 = int(self._section_start[i])
-            i1 = i0 + self.section_points
-            if works[i] == WORKS_SHIM:
+        bounds = self.__dict__.get("_section_bounds") or self._section_bounds_of()
+        for i, kind in enumerate(works.tolist()):
+            if not kind:
+                continue
+            i0, i1, x0, x1 = bounds[i]
+            if kind == WORKS_SHIM:
                 new, cells = shim_section(self.rail_settled_m, reg, self.shim_m, i0, i1,
                                           sc.works.shim_reserve_m, self._runout_points,
                                           self._cell_points, sc.works.shim_min_change_m)
@@ -603,7 +624,7 @@ class TunnelMaintenanceEnv(gym.Env):
                 lo, _lift, loss, top, cells = grout_apply(
                     self.settlement_m, reg, self.uplift_m, i0, i1, u, self._taper_points,
                     f / n_loss, self._cell_points, sc.works.shim_min_change_m, t.centre_m,
-                    float(self.x_m[i0]), float(self.x_m[i1]), r, t.multiplier)
+                    x0, x1, r, t.multiplier)
                 self.campaigns.append(GroutCampaign(lo, loss, n_loss))
                 self.grout_log.append({"month": self.month + 1, "section": i, "uplift_m": u,
                                        "lifted_m": top, "loss_fraction": f,
@@ -611,8 +632,17 @@ class TunnelMaintenanceEnv(gym.Env):
                 self.months_since_grouting[i] = 0.0
                 self.grouted_since_shim[i] = True
                 cost += max(1, cells) * sc.costs.grout_per_cell_cny
-            self.works_count[i, works[i]] += 1
+            self.works_count[i, kind] += 1
         return cost
+
+    def _section_bounds_of(self) -> list[tuple[int, int, float, float]]:
+        """(i0, i1, x_m[i0], x_m[i1]) of each section's grid points [i0, i1), kept."""
+        b = []
+        for i0 in self._section_start.tolist():
+            i1 = i0 + self.section_points
+            b.append((i0, i1, float(self.x_m[i0]), float(self.x_m[i1])))
+        self._section_bounds = b
+        return b
 
     def _grow(self) -> None:
         """One month of settlement (with the optional feedback) and of grouting losses."""
@@ -697,6 +727,9 @@ class TunnelMaintenanceEnv(gym.Env):
         (the speed limits, km/h) are new objects of the caller's, kept as they are; the rest
         is copied from the environment's state."""
         idx = self._indices
+        if self.lean_info:
+            return {"month": self.month, "indices": idx, "incidents": incidents,
+                    "speed_kmh": speed_kmh, "works": self.last_works}
         info = {
             "month": self.month,
             "indices": {k: v.copy() for k, v in idx.items()},
@@ -929,24 +962,24 @@ def _begin_step(a: np.ndarray, nvec: np.ndarray, mask: np.ndarray, capacity: int
 
 
 @jit
-def _finish_step(rail: np.ndarray, survey_index: np.ndarray, sigma: float, normal: np.ndarray,
-                 pps: int, smoothing: float, growth_old: np.ndarray, depth_old: np.ndarray,
-                 depth: np.ndarray,
-                 chord: np.ndarray, growth: np.ndarray, acc: np.ndarray,
-                 unload: np.ndarray, qp: np.ndarray, contact: np.ndarray, limits: np.ndarray,
-                 level: np.ndarray, levels_kmh: np.ndarray, speed: np.ndarray,
-                 delay_table: np.ndarray, line_kmh: float, reserve: np.ndarray,
-                 min_reserve: float, grouted_since_shim: np.ndarray, months_since: np.ndarray,
-                 min_interval: int, capacity: int, level_div: float,
-                 reserve_full: float, since_scale: float, s_depth: float, s_chord: float,
-                 s_growth: float, low: np.ndarray, high: np.ndarray,
-                 unsafe: np.ndarray, mask: np.ndarray, table: np.ndarray):
+def _finish_step(rail: np.ndarray, normal: np.ndarray, growth_old: np.ndarray,
+                 depth_old: np.ndarray, depth: np.ndarray, chord: np.ndarray, growth: np.ndarray,
+                 acc: np.ndarray, unload: np.ndarray, qp: np.ndarray, contact: np.ndarray,
+                 level: np.ndarray, speed: np.ndarray, reserve: np.ndarray,
+                 grouted_since_shim: np.ndarray, months_since: np.ndarray, unsafe: np.ndarray,
+                 mask: np.ndarray, table: np.ndarray, survey_index: np.ndarray, sigma: float,
+                 pps: int, smoothing: float, limits: np.ndarray, levels_kmh: np.ndarray,
+                 delay_table: np.ndarray, line_kmh: float, min_reserve: float, min_interval: int,
+                 capacity: int, level_div: float, reserve_full: float, since_scale: float,
+                 s_depth: float, s_chord: float, s_growth: float, low: np.ndarray,
+                 high: np.ndarray):
     """The end of a step in one kernel: the levelling survey into depth, chord and growth
     (:func:`_survey`, not the first), unsafe flags and the number of comfort exceedances
     (:func:`_exceedances`), speed[i] = levels_kmh[level[i]] (km/h) and the delay per train
     (:class:`tunnelgym.costs.DelayTable`), the next action mask (:func:`_mask_kernel`) and
     the features (:func:`_feature_kernel`) of the new survey. Returns (comfort exceedances,
-    delay s)."""
+    delay s, unsafe sections). The arguments from ``survey_index`` on are the scenario's
+    constants (:meth:`TunnelMaintenanceEnv._finish_consts_of`)."""
     _survey(rail, survey_index, sigma, normal, pps, depth, chord, False, smoothing, growth_old,
             depth_old, growth)
     n_comfort = _exceedances(acc, unload, qp, contact, limits, unsafe)
@@ -958,7 +991,11 @@ def _finish_step(rail: np.ndarray, survey_index: np.ndarray, sigma: float, norma
     _feature_kernel(depth, chord, growth, level, level_div, reserve, reserve_full, months_since,
                     since_scale, acc, unload, qp, limits, s_depth, s_chord, s_growth, low, high,
                     table)
-    return n_comfort, dt
+    n_unsafe = 0
+    for i in range(unsafe.shape[0]):
+        if unsafe[i]:
+            n_unsafe += 1
+    return n_comfort, dt, n_unsafe
 
 
 def _check_int(name: str, value: Any, low: int, high: int) -> int:

@@ -30,8 +30,42 @@ from solver.config import jit
 from .scenario import Scenario
 
 MONTH_YEARS = 1.0 / 12.0
-#: Up to this many troughs the monthly gamma draws are made one by one (the same numbers)
-SCALAR_DRAWS_MAX = 12
+#: Above this many runs of equal shapes :func:`standard_gamma_runs` makes one array call
+ARRAY_DRAW_RUNS = 6
+
+
+def standard_gamma_runs(rng: np.random.Generator, shape: np.ndarray) -> np.ndarray:
+    """``rng.standard_gamma(shape)`` (shape: 1-D float64 array, every entry > 0), drawn run by
+    run of equal consecutive shapes: one scalar-shape call per run (``out=`` its slice).
+
+    numpy draws the elements one after another, element i by ``random_standard_gamma(shape[i])``
+    on the same bit stream, whether the shape is an array or a scalar with a size: the same
+    numbers (tests/test_settlement_process.py). An array-shape call checks its argument with
+    Python-level numpy calls (~4 us more than a scalar-shape call); the troughs of one episode
+    mostly share their age (those present at the start), so their shapes come in few runs.
+    More than :data:`ARRAY_DRAW_RUNS` runs: the array call."""
+    vals = shape.tolist()
+    n = len(vals)
+    if n == 0:
+        return np.empty(0)
+    if vals.count(vals[0]) == n:                 # one run (no trough appended yet)
+        return rng.standard_gamma(vals[0], size=n)
+    starts = [0]
+    for i in range(1, n):
+        if vals[i] != vals[i - 1]:
+            starts.append(i)
+            if len(starts) > ARRAY_DRAW_RUNS:
+                return rng.standard_gamma(shape)
+    starts.append(n)
+    out = np.empty(n)
+    sg = rng.standard_gamma
+    for r in range(len(starts) - 1):
+        i, j = starts[r], starts[r + 1]
+        if j - i == 1:
+            out[i] = sg(vals[i])
+        else:
+            sg(vals[i], out=out[i:j])
+    return out
 
 
 @jit
@@ -250,13 +284,8 @@ class SettlementProcess:
             if c["mu"] is not t.mu10_m:
                 c["mu"], c["scale"] = t.mu10_m, t.mu10_m * tr.cv_10y ** 2
             # = rng.gamma(d_eta, scale): numpy draws scale x standard_gamma(shape), the same
-            # numbers from the same stream, with less per-call overhead
-            # (scalar draws for a few troughs: the array call's parameter check costs more)
-            if t.n <= SCALAR_DRAWS_MAX:
-                sg = self.rng.standard_gamma
-                x = np.array([sg(k) for k in d_eta.tolist()])
-            else:
-                x = self.rng.standard_gamma(d_eta)
+            # numbers from the same stream (:func:`standard_gamma_runs`)
+            x = standard_gamma_runs(self.rng, d_eta)
             m = t.multiplier if rate_factor is None else t.multiplier * rate_factor
             # depth += m (x scale), age += MONTH_YEARS (and its table index + 1)
             _grow_troughs(t.depth_m, m, x, c["scale"], t.age_years, MONTH_YEARS,
