@@ -110,7 +110,7 @@ def _algo_of(model: Any) -> str:
 
 
 def _architecture_of(pol: Any) -> str:
-    from .section_policy import architecture_of
+    from .architectures import architecture_of
 
     return architecture_of(pol)
 
@@ -309,7 +309,7 @@ def load_policy(path: str | os.PathLike, env: Any = None) -> SavedPolicy:
     act_space = spaces.MultiDiscrete(nvec)
     kwargs = dict(net_arch=meta["net_arch"], activation_fn=getattr(torch.nn, ACTIVATIONS[meta["activation"]]),
                   share_features_extractor=bool(meta.get("share_features_extractor", True)))
-    from .section_policy import policy_class
+    from .architectures import policy_class
 
     try:
         cls = policy_class(meta["algo"], meta.get("architecture", "mlp"))

@@ -176,33 +176,25 @@ def _classes() -> tuple[type, type]:
 SectionActorCriticPolicy, MaskableSectionActorCriticPolicy = _classes()
 
 
-def policy_class(algo: str, architecture: str = ARCHITECTURE) -> type:
-    """The policy class for ``algo`` (``ppo`` / ``maskable-ppo``) and ``architecture``
-    (``mlp``: SB3's own; ``sections``: this module's; ``residual``: :mod:`agents.residual_policy`)."""
-    if architecture == "mlp":
-        if algo == "maskable-ppo":
-            from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
-            return MaskableActorCriticPolicy
-        from stable_baselines3.common.policies import ActorCriticPolicy
-        return ActorCriticPolicy
-    if architecture == "residual":
-        from .residual_policy import MaskableResidualActorCriticPolicy, ResidualActorCriticPolicy
+def is_section_policy(policy: Any) -> bool:
+    """Whether ``policy`` is one of this module's policies."""
+    return isinstance(policy, _SectionMixin)
 
-        return MaskableResidualActorCriticPolicy if algo == "maskable-ppo" else ResidualActorCriticPolicy
-    if architecture != ARCHITECTURE:
-        raise ValueError(f"architecture={architecture!r} is invalid: must be 'mlp', {ARCHITECTURE!r} or 'residual'")
-    return MaskableSectionActorCriticPolicy if algo == "maskable-ppo" else SectionActorCriticPolicy
+
+def policy_class(algo: str, architecture: str = ARCHITECTURE) -> type:
+    """:func:`agents.architectures.policy_class` (kept here for older imports)."""
+    from .architectures import policy_class as _policy_class
+
+    return _policy_class(algo, architecture)
 
 
 def architecture_of(policy: Any) -> str:
-    """``"sections"`` for this module's policies, ``"residual"`` for :mod:`agents.residual_policy`'s,
-    ``"mlp"`` otherwise."""
-    from .residual_policy import is_residual
+    """:func:`agents.architectures.architecture_of` (kept here for older imports)."""
+    from .architectures import architecture_of as _architecture_of
 
-    if is_residual(policy):
-        return "residual"
-    return ARCHITECTURE if isinstance(policy, _SectionMixin) else "mlp"
+    return _architecture_of(policy)
 
 
 __all__ = ["SectionActorCriticPolicy", "MaskableSectionActorCriticPolicy", "SectionExtractor", "SectionHead",
-           "section_layout", "policy_class", "architecture_of", "POLICY_NAME", "ARCHITECTURE"]
+           "section_layout", "is_section_policy", "policy_class", "architecture_of", "POLICY_NAME",
+           "ARCHITECTURE"]

@@ -48,6 +48,7 @@ import yaml
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv
 
+from .architectures import POLICY_NAMES
 from .evaluation import _check_int
 from .policy_io import ALGOS, _atomic_write_bytes, save_policy
 
@@ -55,7 +56,7 @@ from .policy_io import ALGOS, _atomic_write_bytes, save_policy
 SECTION_POLICY = "SectionPolicy"
 #: ``policy:`` value selecting :mod:`agents.residual_policy` (needs ``policy_kwargs.teacher``)
 RESIDUAL_POLICY = "ResidualPolicy"
-_ARCHITECTURES = {"MlpPolicy": "mlp", SECTION_POLICY: "sections", RESIDUAL_POLICY: "residual"}
+_ARCHITECTURES = POLICY_NAMES              # ``policy:`` name -> architecture
 
 VEC_ENVS = ("dummy", "subproc")
 _EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate",
@@ -567,7 +568,7 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
             if policy_name == "MlpPolicy":
                 policy: Any = "MlpPolicy"
             else:
-                from .section_policy import policy_class
+                from .architectures import policy_class
 
                 policy = policy_class(algo, _ARCHITECTURES[policy_name])
             model = Algo(policy, venv, seed=seed, tensorboard_log=tb, policy_kwargs=policy_kwargs,
