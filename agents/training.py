@@ -294,7 +294,9 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
                             hyperparameters=cfg["hyperparameters"],
                             training={"timesteps": int(self.num_timesteps), "seed": cfg["seed"],
                                       "eval_mean_cost": s["mean_cost"], "eval_seed": cfg["eval_seed"],
-                                      "eval_episodes": cfg["eval_episodes"]})
+                                      "eval_episodes": cfg["eval_episodes"],
+                                      **({"init_from": cfg["init_from_lineage"]}
+                                         if "init_from_lineage" in cfg else {})})
             if self.bar is not None:
                 self.bar.set_postfix(eval_cost=f"{s['mean_cost']:.4g}")
             return row
@@ -313,6 +315,17 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
     cb = TrainingCallback()
     model_ref["callback"] = cb
     return cb
+
+
+def lineage_of(path: str | os.PathLike) -> dict[str, Any]:
+    """What a policy trained ``--init-from`` the saved policy ``path`` records of its start
+    (``training.init_from`` in its JSON): that policy's name, weights' SHA-256, env id and its
+    own ``training`` block (so a chain of runs can be followed back)."""
+    from .policy_io import load_policy
+
+    meta = load_policy(path).meta
+    return {"name": meta.get("name", Path(path).stem), "weights_sha256": meta.get("weights_sha256"),
+            "env_id": meta.get("env_id"), "training": meta.get("training", {})}
 
 
 def init_weights_from(model: Any, path: str | os.PathLike) -> dict[str, Any]:
@@ -531,6 +544,9 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         if diff:
             raise ValueError(f"--resume: {diff} differ from the run in {str(run_dir)!r} "
                              f"({', '.join(f'{k}={old[k]!r}' for k in diff)})")
+        for k in ("init_from_result", "init_from_lineage"):   # the start of a resumed run
+            if k in old:
+                cfg[k] = old[k]
     elif ckpt is not None:
         raise ValueError(f"out_dir={str(run_dir)!r} already holds checkpoints: pass --resume to continue "
                          f"the run or choose another directory")
@@ -576,6 +592,7 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
             use_padded_distribution(model.policy)
             if init_from is not None:
                 cfg["init_from_result"] = init_weights_from(model, init_from)
+                cfg["init_from_lineage"] = lineage_of(init_from)
                 _atomic_write_bytes(run_dir / "run.json", (json.dumps(cfg, indent=1, default=str) + "\n").encode())
             if pretrain is not None:
                 from .pretrain import dagger
@@ -609,6 +626,8 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         wall = time.perf_counter() - t0
         save_checkpoint(model, run_dir, keep_checkpoints)
         training = {"timesteps": int(model.num_timesteps), "seed": seed, "n_envs": n_envs}
+        if "init_from_lineage" in cfg:
+            training["init_from"] = cfg["init_from_lineage"]
         if not cb.curve or cb.curve[-1]["timesteps"] != model.num_timesteps:
             cb.evaluate()
         vnorm = model.get_vec_normalize_env()

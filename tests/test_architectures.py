@@ -31,6 +31,7 @@ def test_every_architecture_builds_and_is_recognised(algo, architecture):
 def test_names_and_errors():
     assert set(POLICY_NAMES.values()) == set(ARCHITECTURES)
     assert _ARCHITECTURES == POLICY_NAMES
-    with pytest.raises(ValueError, match=r"architecture='cnn' is invalid: must be one of \['mlp', 'sections', 'residual'\]"):
+    allowed = r"\['mlp', 'sections', 'residual'\]"
+    with pytest.raises(ValueError, match=r"architecture='cnn' is invalid: must be one of " + allowed):
         policy_class("ppo", "cnn")
     assert architecture_of(object()) == "mlp"

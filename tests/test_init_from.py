@@ -36,6 +36,23 @@ def test_a_section_policy_from_the_small_env_starts_a_standard_run(tmp_path):
     changed = [k for k in saved if not torch.equal(saved[k], after[k])]
     assert changed  # it trained on from there
     assert all(saved[k].shape == after[k].shape for k in saved)
+    small_meta = load_policy(small.policy_path).meta
+    lineage = load_policy(big.policy_path).meta["training"]["init_from"]
+    assert lineage == {"name": small_meta.get("name", "policy"), "weights_sha256": small_meta["weights_sha256"],
+                       "env_id": SMALL, "training": small_meta["training"]}
+    assert "init_from" not in small_meta["training"]          # a run from scratch records none
+
+
+def test_a_resumed_run_keeps_its_start(tmp_path):
+    """--resume of a run started --init-from: the saved policy still names where it started."""
+    small = train("maskable-ppo", SMALL, 24, 0, tmp_path / "small", hyperparams=SECTIONS, **RUN)
+    kw = dict(RUN, checkpoint_freq=24)
+    train("maskable-ppo", STANDARD, 24, 1, tmp_path / "std", hyperparams=SECTIONS, init_from=small.policy_path, **kw)
+    more = train("maskable-ppo", STANDARD, 48, 1, tmp_path / "std", hyperparams=SECTIONS, init_from=small.policy_path,
+                 resume=True, **kw)
+    meta = load_policy(more.policy_path).meta
+    assert meta["training"]["timesteps"] == 48
+    assert meta["training"]["init_from"]["weights_sha256"] == load_policy(small.policy_path).meta["weights_sha256"]
 
 
 def test_loaded_weights_are_the_saved_ones(tmp_path, monkeypatch):
