@@ -107,7 +107,7 @@ def _harness_info(base: Any, direct: bool) -> Iterator[None]:
     """While the base env's infos reach nothing but this harness (direct stepping: no wrapper
     reads them), its ``lean_info`` on (the five entries read here, not copied, so without the
     two profile arrays of ``info_profiles`` either); restored afterwards."""
-    if not direct or not hasattr(base, "lean_info"):
+    if not direct:                  # (direct: a TunnelMaintenanceEnv, which has lean_info)
         yield
         return
     before = base.lean_info

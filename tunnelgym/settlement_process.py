@@ -30,7 +30,9 @@ from solver.config import jit
 from .scenario import Scenario
 
 MONTH_YEARS = 1.0 / 12.0
-#: Above this many runs of equal shapes :func:`standard_gamma_runs` makes one array call
+#: Above this many runs of equal shapes :func:`standard_gamma_runs` makes one array call (measured
+#: here: a scalar draw 0.5 us, a scalar-shape call with ``out=`` 1.2-1.8 us, the array call 5.2 us
+#: for 15 troughs, 5.8 us for 30: six runs cost about one array call)
 ARRAY_DRAW_RUNS = 6
 
 
