@@ -15,8 +15,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # The whole pipeline in a few minutes on 2 cores, everything written under $(DEMO):
-# the published case, a fast threshold table, the benchmark of the heuristics and shipped
-# policies on the small env, and a what-if plan. Sweep results are cached
+# the published case, a fast threshold table, the benchmark of the heuristics (and of any policy
+# shipped for the id) on the small env, and a what-if plan. Sweep results are cached
 # ($TUNNELGYM_CACHE_DIR or ~/.cache/tunnelgym): a second run is faster.
 # `make demo DEMO_EPISODES=100` benchmarks on more episodes (40: about a minute of the demo).
 DEMO := outputs/demo
@@ -33,8 +33,8 @@ demo: $(STAMP)
 	$(BIN)/tunnelgym thresholds --mode fast --speeds 80,110 --wavelengths 10,20,30,40,50,60,70,80 --no-progress \
 		--csv $(DEMO)/thresholds/thresholds.csv --plot $(DEMO)/thresholds/thresholds.png \
 		> $(DEMO)/thresholds/thresholds.txt && cat $(DEMO)/thresholds/thresholds.txt
-	@echo "== 3/4 benchmark on tunnelgym/TunnelMaintenanceSmall-v0: $(DEMO_EPISODES) episodes of 120 months, reset seeds from 1000"
-	$(BIN)/tunnelgym bench --env tunnelgym/TunnelMaintenanceSmall-v0 --episodes $(DEMO_EPISODES) --seed 1000 \
+	@echo "== 3/4 benchmark on tunnelgym/TunnelMaintenanceSmall-v1: $(DEMO_EPISODES) episodes of 120 months, reset seeds from 1000"
+	$(BIN)/tunnelgym bench --env tunnelgym/TunnelMaintenanceSmall-v1 --episodes $(DEMO_EPISODES) --seed 1000 \
 		--out $(DEMO)/bench
 	@echo "== 4/4 what-if plan tunnelgym/plans/example.yaml, seed 0"
 	$(BIN)/tunnelgym whatif --plan tunnelgym/plans/example.yaml --seed 0 --out $(DEMO)/whatif

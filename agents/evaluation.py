@@ -2,7 +2,7 @@
 
 ::
 
-    stats = evaluate_policy_episodes(policy, "tunnelgym/TunnelMaintenanceSmall-v0", 20, seed=0,
+    stats = evaluate_policy_episodes(policy, "tunnelgym/TunnelMaintenanceSmall-v1", 20, seed=0,
                                      env_kwargs={"horizon_months": 24})
     summarize(stats)                       # mean cost, standard error, 95 % bootstrap CI, ...
     paired_difference(stats_a, stats_b)    # per-seed differences a - b, mean and 95 % CI
@@ -41,7 +41,9 @@ class EpisodeStats:
     * ``safety_incidents``: sum of ``len(info["incidents"])``;
     * ``restricted_section_months``: section-steps with a speed limit below line speed;
     * ``works``: works carried out (after the env's overrides);
-    * ``steps``: steps of the episode; ``terminated``: ended by termination (an incident).
+    * ``steps``: steps of the episode (months run);
+    * ``terminated``: ended by termination (v1: at the horizon, or at an incident when the
+      scenario sets ``safety.terminate_on_incident``).
     """
 
     seeds: np.ndarray
@@ -305,20 +307,62 @@ def _se(x: np.ndarray) -> float:
     return float(np.std(x, ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan
 
 
+def wilson_ci(k: int, n: int, confidence_level: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of the proportion ``k / n``
+    (``scipy.stats.binomtest(k, n).proportion_ci(confidence_level, method="wilson")``).
+
+    ``k`` successes of ``n >= 1`` trials, ``0 <= k <= n``. Unlike a bootstrap interval it does
+    not collapse to a point at ``k = 0`` (lower bound 0) or ``k = n`` (upper bound 1).
+    """
+    n = _check_int("n", n, 1)
+    k = _check_int("k", k, 0)
+    if k > n:
+        raise ValueError(f"k={k!r} is invalid: must be <= n={n}")
+    if not 0.0 < confidence_level < 1.0:
+        raise ValueError(f"confidence_level={confidence_level!r} is invalid: must be in (0, 1)")
+    ci = sps.binomtest(k, n).proportion_ci(confidence_level=confidence_level, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _mean_and_ci(x: np.ndarray, confidence_level: float, n_resamples: int, seed: int) -> tuple[float, float, float]:
+    """(mean, bootstrap CI low, high) of ``x`` (nan for no values)."""
+    return (float(x.mean()) if x.size else math.nan, *bootstrap_ci(x, confidence_level, n_resamples, seed))
+
+
 def summarize(stats: EpisodeStats, confidence_level: float = 0.95, n_resamples: int = 9999,
               seed: int = 0) -> dict[str, Any]:
-    """Mean cost, its standard error and bootstrap CI (``ci_low``, ``ci_high``), and the means
-    of the other statistics (``terminated_fraction`` for the terminated flag)."""
+    """The episodes' summary, every interval at ``confidence_level``:
+
+    * cost: ``mean_cost``, its standard error ``se_cost`` and bootstrap CI ``ci_low``, ``ci_high``;
+    * safety: incidents per episode ``mean_safety_incidents`` with its bootstrap CI
+      ``safety_incidents_ci_low``, ``safety_incidents_ci_high``; the fraction of episodes with
+      any incident ``incident_fraction`` with its Wilson score interval
+      ``incident_fraction_ci_low``, ``incident_fraction_ci_high`` (:func:`wilson_ci`);
+    * months run per episode (``steps``): ``mean_months`` with its bootstrap CI
+      ``months_ci_low``, ``months_ci_high``;
+    * the means ``mean_comfort_exceedances``, ``mean_restricted_section_months``, ``mean_works``.
+
+    The bootstrap CIs are :func:`bootstrap_ci`'s with the same ``seed`` (the same resamples of
+    the episodes for every statistic); equal values give that value as both bounds.
+    """
     if not isinstance(stats, EpisodeStats):
         raise TypeError(f"stats={stats!r} is invalid: must be an EpisodeStats")
     cost = np.asarray(stats.cost, float)
-    lo, hi = bootstrap_ci(cost, confidence_level, n_resamples, seed)
+    mean, lo, hi = _mean_and_ci(cost, confidence_level, n_resamples, seed)
     out: dict[str, Any] = {"policy": stats.policy, "n_episodes": len(stats),
-                           "mean_cost": float(cost.mean()), "se_cost": _se(cost),
+                           "mean_cost": mean, "se_cost": _se(cost),
                            "ci_low": lo, "ci_high": hi, "confidence_level": confidence_level}
-    for m in METRICS[1:-1]:
-        out[f"mean_{m}"] = float(np.mean(getattr(stats, m)))
-    out["terminated_fraction"] = float(np.mean(stats.terminated))
+    incidents = np.asarray(stats.safety_incidents, float)
+    (out["mean_safety_incidents"], out["safety_incidents_ci_low"],
+     out["safety_incidents_ci_high"]) = _mean_and_ci(incidents, confidence_level, n_resamples, seed)
+    k = int(np.count_nonzero(incidents > 0))
+    out["incident_fraction"] = k / incidents.size if incidents.size else math.nan
+    out["incident_fraction_ci_low"], out["incident_fraction_ci_high"] = (
+        wilson_ci(k, incidents.size, confidence_level) if incidents.size else (math.nan, math.nan))
+    out["mean_months"], out["months_ci_low"], out["months_ci_high"] = _mean_and_ci(
+        np.asarray(stats.steps, float), confidence_level, n_resamples, seed)
+    for m in ("comfort_exceedances", "restricted_section_months", "works"):
+        out[f"mean_{m}"] = float(np.mean(getattr(stats, m))) if len(stats) else math.nan
     return out
 
 
@@ -343,4 +387,4 @@ def paired_difference(stats_a: EpisodeStats, stats_b: EpisodeStats, metric: str 
 
 
 __all__ = ["EpisodeStats", "evaluate_policy_episodes", "evaluate_on_env", "summarize", "paired_difference",
-           "bootstrap_ci", "METRICS"]
+           "bootstrap_ci", "wilson_ci", "METRICS"]

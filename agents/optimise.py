@@ -4,7 +4,7 @@
 
     from agents.optimise import OptimisationResult, optimise_heuristic
 
-    res = optimise_heuristic("practice-rules", "tunnelgym/TunnelMaintenanceSmall-v0", n_trials=20,
+    res = optimise_heuristic("practice-rules", "tunnelgym/TunnelMaintenanceSmall-v1", n_trials=20,
                              n_episodes=10, seed=0, env_kwargs={"horizon_months": 24})
     res.default_value, res.best_value, res.best_params
     policy = res.policy(env)                      # the tuned heuristic for an env's spaces
@@ -47,6 +47,7 @@ import numpy as np
 
 from solver.atomic_io import atomic_write_text
 from solver.sweeps.parallel import blas_threads, chunk
+from tunnelgym import retired_id_message
 
 from .heuristics import HEURISTICS, HeuristicPolicy, make_heuristic
 
@@ -215,6 +216,9 @@ class OptimisationResult:
         data.pop("format")
         if data.get("heuristic") not in HEURISTICS:
             raise ValueError(f"unknown heuristic {data.get('heuristic')!r}: must be one of {sorted(HEURISTICS)}")
+        retired = retired_id_message(data.get("env_id", ""))
+        if retired is not None:
+            raise ValueError(f"optimised-heuristic file is refused: {retired}")
         res = cls(**data)
         HEURISTICS[res.heuristic]._validate(res.best_params)
         return res

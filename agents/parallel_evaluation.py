@@ -4,7 +4,7 @@
 
     from solver.sweeps.parallel import make_executor
     with make_executor(workers=2) as ex:
-        stats = evaluate_parallel(policy_spec("practice-rules"), "tunnelgym/TunnelMaintenanceSmall-v0",
+        stats = evaluate_parallel(policy_spec("practice-rules"), "tunnelgym/TunnelMaintenanceSmall-v1",
                                   10_000, seed=0, executor=ex)
 
 The seeds ``seed .. seed + n_episodes - 1`` are split into contiguous chunks

@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from tunnelgym import retired_id_message
+
 FORMAT = "tunnelgym-policy"
 FORMAT_VERSION = 1
 ALGOS = ("ppo", "maskable-ppo")
@@ -201,6 +203,9 @@ def _read_meta(json_path: Path) -> dict[str, Any]:
     if meta["activation"] not in ACTIVATIONS:
         raise PolicyFileError(f"policy file {str(json_path)!r}: activation={meta['activation']!r} must be "
                               f"one of {sorted(ACTIVATIONS)}")
+    retired = retired_id_message(meta["env_id"])
+    if retired is not None:
+        raise PolicyFileError(f"policy file {str(json_path)!r} is refused: {retired}")
     wf = meta["weights_file"]
     if not isinstance(wf, str) or Path(wf).name != wf:
         raise PolicyFileError(f"policy file {str(json_path)!r}: weights_file={wf!r} must be a file name "

@@ -2,7 +2,9 @@
 
 ``--policy NAME_OR_PATH`` resolves, in this order, to
 
-* a heuristic name of :data:`agents.heuristics.HEURISTICS` (``practice-rules``, ...);
+* a heuristic name of :data:`agents.heuristics.HEURISTICS` (``practice-rules``, ...), optionally
+  with parameters after a colon, ``NAME:key=value:key=value`` (``speed-restriction:fraction=0.95``;
+  each parameter checked against the heuristic's ranges);
 * a shipped policy name of :func:`shipped_policies` (files in ``agents/policies/``);
 * a JSON file: an optimised heuristic (:class:`agents.optimise.OptimisationResult`, format
   ``tunnelgym-optimised-heuristic/1``) or a saved learnt policy (:mod:`agents.policy_io`, format
@@ -67,6 +69,9 @@ def policy_spec(name_or_path: str | os.PathLike) -> PolicySpec:
     text = str(name_or_path)
     if text in HEURISTICS:
         return PolicySpec("heuristic", text)
+    head, sep, rest = text.partition(":")
+    if sep and head in HEURISTICS:
+        return PolicySpec("heuristic", text, _heuristic_params(head, rest), heuristic=head)
     shipped = shipped_policies()
     if text in shipped:
         return _from_file(shipped[text], text)
@@ -77,6 +82,24 @@ def policy_spec(name_or_path: str | os.PathLike) -> PolicySpec:
         raise ValueError(f"policy={text!r} is neither a heuristic ({sorted(HEURISTICS)}), a shipped policy "
                          f"({sorted(shipped)}) nor an existing policy file")
     return _from_file(p, None)
+
+
+def _heuristic_params(name: str, text: str) -> dict[str, float]:
+    """``key=value:key=value`` -> parameters of heuristic ``name``, checked by the heuristic."""
+    params: dict[str, float] = {}
+    for item in text.split(":"):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        try:
+            params[key] = float(value)
+        except ValueError:
+            eq = ""
+        if not eq or not key:
+            raise ValueError(f"policy={name + ':' + text!r} is invalid: parameters must read key=value "
+                             f"(numbers), separated by ':', e.g. {name}:"
+                             f"{next(iter(HEURISTICS[name].param_specs()))}=1.0; got {item!r}")
+    HEURISTICS[name]._validate(params)        # names the bad parameter and its range
+    return params
 
 
 def _from_file(p: Path, shipped_name: str | None) -> PolicySpec:

@@ -2,7 +2,7 @@
 
 ::
 
-    result = train("maskable-ppo", "tunnelgym/TunnelMaintenanceSmall-v0", timesteps=200_000,
+    result = train("maskable-ppo", "tunnelgym/TunnelMaintenanceSmall-v1", timesteps=200_000,
                    seed=0, out_dir="runs/small-s0")
     result = train(..., resume=True)        # continues from the newest checkpoint in out_dir
 
@@ -63,7 +63,7 @@ _EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", 
                "critic_warmup_steps")
 _CKPT = re.compile(r"^ckpt_(\d+)\.zip$")
 _EVAL_COLUMNS = ("timesteps", "mean_cost", "se_cost", "n_episodes", "mean_safety_incidents",
-                 "mean_comfort_exceedances", "wall_time_s")
+                 "incident_fraction", "mean_months", "mean_comfort_exceedances", "wall_time_s")
 
 
 def _check_algo(algo: str) -> str:
@@ -278,16 +278,23 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
             s = {"mean_cost": float(cost.mean()), "n_episodes": cost.size,
                  "se_cost": float(cost.std(ddof=1) / math.sqrt(cost.size)) if cost.size > 1 else math.nan,
                  "mean_safety_incidents": float(np.mean(stats.safety_incidents)),
+                 "incident_fraction": float(np.mean(np.asarray(stats.safety_incidents) > 0)),
+                 "mean_months": float(np.mean(stats.steps)),
                  "mean_comfort_exceedances": float(np.mean(stats.comfort_exceedances))}
             row = {"timesteps": float(self.num_timesteps), "mean_cost": s["mean_cost"],
                    "se_cost": s["se_cost"], "n_episodes": float(s["n_episodes"]),
                    "mean_safety_incidents": s["mean_safety_incidents"],
+                   "incident_fraction": s["incident_fraction"], "mean_months": s["mean_months"],
                    "mean_comfort_exceedances": s["mean_comfort_exceedances"],
                    "wall_time_s": time.perf_counter() - t0}
+            for old in self.curve:          # rows of a resumed run's eval.csv without a column: nan
+                for c in _EVAL_COLUMNS:
+                    old.setdefault(c, math.nan)
             self.curve.append(row)
             _write_csv_atomic(run_dir / "eval.csv", self.curve, _EVAL_COLUMNS)
             self.logger.record("eval/mean_cost", s["mean_cost"])
             self.logger.record("eval/safety_incidents", s["mean_safety_incidents"])
+            self.logger.record("eval/incident_fraction", s["incident_fraction"])
             if s["mean_cost"] < self.best:
                 self.best = s["mean_cost"]
                 save_policy(self.model, run_dir / "best", cfg["env_id"], cfg["env_kwargs"], venv,

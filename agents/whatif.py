@@ -9,7 +9,7 @@
 A plan (YAML file or mapping) has these keys (all optional except ``actions`` entries' own keys):
 
 ``env``
-    registered environment id (default ``tunnelgym/TunnelMaintenanceSmall-v0``).
+    registered environment id (default ``tunnelgym/TunnelMaintenanceSmall-v1``).
 ``n_sections``, ``horizon_months``
     override the id's number of sections and episode length (months).
 ``scenario``
@@ -48,7 +48,9 @@ Every check (keys, types, sections, months, works names, speeds, the rest policy
 folder) runs before the environment is reset: a bad plan raises :class:`PlanError` (a
 ``ValueError``) naming the entry, the key, its value and what is allowed. The env may still
 override planned works when they are masked (shim reserve exhausted, grouting too soon after
-the last campaign) or exceed the capacity; every override is kept in
+the last campaign) or exceed the capacity, and planned speeds above an emergency restriction
+(after an incident, the lowest speed until works are done in the section); every override is
+kept in
 ``result.summary["overridden"]`` and announced by a :class:`WhatIfWarning`, never dropped.
 
 Outputs (``out_dir``, each file written to a temporary file and renamed into place):
@@ -78,7 +80,7 @@ import numpy as np
 from tunnelgym.env import WORKS_NAMES, WORKS_NONE
 from tunnelgym.json_output import json_safe as _json_safe
 
-DEFAULT_ENV = "tunnelgym/TunnelMaintenanceSmall-v0"
+DEFAULT_ENV = "tunnelgym/TunnelMaintenanceSmall-v1"
 WORKS_CHOICES = WORKS_NAMES          # ("none", "shim", "grout"): works codes 0, 1, 2
 REST_SPEED = "rest"
 PARTS = ("works", "delay", "comfort", "safety")
@@ -241,14 +243,13 @@ def _from_folder(value: Any, folder: str, names: Any) -> Any:
 
 
 def _make_env(plan: WhatIfPlan, scenario: Any = None):
-    """The plan's env (TimeLimit at its horizon) and the plan with ``scenario`` (if given) in
+    """The plan's env (it ends at its horizon) and the plan with ``scenario`` (if given) in
     place of its own."""
     import dataclasses
 
     import gymnasium as gym
 
     import tunnelgym  # noqa: F401  (registers the ids)
-    from tunnelgym import DEFAULT_HORIZON_MONTHS
     from tunnelgym.env import TunnelMaintenanceEnv
 
     where = _where(plan.source)
@@ -266,10 +267,8 @@ def _make_env(plan: WhatIfPlan, scenario: Any = None):
             kw[key] = int(value)
     if plan.scenario is not None:
         kw["scenario"] = plan.scenario
-    horizon = kw.get("horizon_months", gym.spec(plan.env).kwargs.get("horizon_months",
-                                                                      DEFAULT_HORIZON_MONTHS))
     try:
-        env = gym.make(plan.env, max_episode_steps=int(horizon), **kw)
+        env = gym.make(plan.env, **kw)
     except ValueError as exc:
         raise PlanError(f"{where}: {exc}") from None
     if not isinstance(env.unwrapped, TunnelMaintenanceEnv):
@@ -493,6 +492,9 @@ def _run(env: Any, schedule: Schedule, policy: Any, seed: int):
         obs, reward, terminated, truncated, info = env.step(action)
         over = moved + [{**o, "month": month, "origin": "plan" if wk[o["section"]] >= 0 else "rest"}
                         for o in info["overridden"]]
+        over += [{"section": o["section"], "requested": f"{o['requested_kmh']:g} km/h",
+                  "applied": f"{o['applied_kmh']:g} km/h", "reason": o["reason"], "month": month,
+                  "origin": "plan" if sp[o["section"]] >= 0 else "rest"} for o in info["speed_overridden"]]
         overridden.extend(over)
         costs = {p: 0.0 - float(info["reward_parts"][p]) for p in PARTS}
         total = 0.0 - float(reward)
@@ -524,7 +526,7 @@ def _run(env: Any, schedule: Schedule, policy: Any, seed: int):
             row.update({f"s{i}_{k}": v for k, v in s.items()})
         rows.append(row)
         if terminated or truncated:
-            if terminated:
+            if terminated and month < horizon:      # ended early: an incident that closes the line
                 ended = month
             break
     return rows, srows, overridden, ended
@@ -571,7 +573,8 @@ def _summary(plan: WhatIfPlan, env: Any, schedule: Schedule, seed: int, rows: li
 
 
 def describe_override(o: dict[str, Any]) -> str:
-    """One line for an overridden works order."""
+    """One line for an overridden works order or speed (an emergency restriction holds a section
+    at the lowest speed after an incident until works are done there)."""
     who = "planned" if o["origin"] == "plan" else "rest-policy"
     return (f"month {o['month']}, section {o['section']}: {who} {o['requested']} became "
             f"{o['applied']} ({o['reason']})")
@@ -581,7 +584,7 @@ def _warn(result: WhatIfResult) -> None:
     s = result.summary
     planned = [o for o in result.overridden if o["origin"] == "plan"]
     if planned:
-        warnings.warn(f"{len(planned)} planned works were overridden by the env: "
+        warnings.warn(f"{len(planned)} planned entries were overridden by the env: "
                       + "; ".join(describe_override(o) for o in planned), WhatIfWarning, stacklevel=3)
     if s["not_applied"]:
         warnings.warn(f"the episode ended by a safety incident in month {s['terminated_month']}: "

@@ -205,8 +205,8 @@ def bench_evaluation(env_id: str, episodes: int, repeats: int = 2) -> list[tuple
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--env", default="tunnelgym/TunnelMaintenance-v0")
-    ap.add_argument("--eval-env", default="tunnelgym/TunnelMaintenance-v0")
+    ap.add_argument("--env", default="tunnelgym/TunnelMaintenance-v1")
+    ap.add_argument("--eval-env", default="tunnelgym/TunnelMaintenance-v1")
     ap.add_argument("--n-envs", type=int, default=8)
     ap.add_argument("--timesteps", type=int, default=16384)
     ap.add_argument("--episodes", type=int, default=400)

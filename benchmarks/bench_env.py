@@ -39,8 +39,8 @@ import numpy as np  # noqa: E402
 
 import tunnelgym  # noqa: E402,F401
 
-IDS = ("tunnelgym/TunnelMaintenanceSmall-v0", "tunnelgym/TunnelMaintenance-v0",
-       "tunnelgym/TunnelMaintenanceLarge-v0")
+IDS = ("tunnelgym/TunnelMaintenanceSmall-v1", "tunnelgym/TunnelMaintenance-v1",
+       "tunnelgym/TunnelMaintenanceLarge-v1")
 NO_STOP = {"safety": {"terminate_on_incident": False}}
 
 
@@ -134,7 +134,8 @@ def _heuristic_actions(env_id: str, n_episodes: int, seed: int) -> list[list[np.
     from agents.heuristics import make_heuristic
 
     env = _episode_env(env_id, False)
-    u, limit = env.unwrapped, env.spec.max_episode_steps
+    u = env.unwrapped
+    limit = u.horizon_months
     pol = make_heuristic("threshold-maintenance", env)
     out = []
     for ep in range(n_episodes):

@@ -10,7 +10,7 @@ from agents import section_policy
 from agents.architectures import ARCHITECTURES, POLICY_NAMES, architecture_of, policy_class
 from agents.training import _ARCHITECTURES
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 
 
 @pytest.mark.parametrize("algo", ["ppo", "maskable-ppo"])

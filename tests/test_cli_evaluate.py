@@ -21,24 +21,56 @@ def test_json_matches_the_harness(capsys):
         assert key in out
     import gymnasium as gym
 
-    env_id = "tunnelgym/TunnelMaintenanceSmall-v0"
+    env_id = "tunnelgym/TunnelMaintenanceSmall-v1"
     kw = {"horizon_months": 6, "max_episode_steps": 6}
     pol = make_heuristic("threshold-maintenance", gym.make(env_id, **kw))
     ref = summarize(evaluate_policy_episodes(pol, env_id, 3, 4, env_kwargs=kw), seed=4)
     assert out["mean_cost"] == ref["mean_cost"]
     assert out["ci_low"] <= out["mean_cost"] <= out["ci_high"]
+    for key in ("mean_safety_incidents", "safety_incidents_ci_low", "safety_incidents_ci_high", "incident_fraction",
+                "incident_fraction_ci_low", "incident_fraction_ci_high", "mean_months", "months_ci_low",
+                "months_ci_high"):
+        assert out[key] == ref[key], key
+    assert out["incident_fraction_ci_low"] <= out["incident_fraction"] <= out["incident_fraction_ci_high"]
+    assert out["mean_months"] == out["months_ci_low"] == out["months_ci_high"] == 6.0   # every episode 6 months
+    assert "terminated_fraction" not in out
 
 
 def test_against_itself_is_zero(capsys):
     assert main(ARGS + ["--policy", "do-nothing", "--against", "do-nothing", "--json"]) == 0
     a = json.loads(capsys.readouterr().out)["against"]
     assert a["mean_difference"] == 0.0 and a["ci_low"] == 0.0 and a["ci_high"] == 0.0
+    assert a["safety_incidents_difference"] == 0.0
+    assert a["safety_incidents_difference_ci_low"] == a["safety_incidents_difference_ci_high"] == 0.0
 
 
 def test_table_output(capsys):
     assert main(ARGS + ["--policy", "practice-rules"]) == 0
     text = capsys.readouterr().out
     assert "mean cost" in text and "95 % CI" in text and np.isfinite(len(text))
+    lines = {line.split("  ")[0]: line for line in text.splitlines()}
+    assert "95 % CI [" in lines["safety incidents / episode"]
+    assert " %, 95 % CI (Wilson) [" in lines["episodes with an incident"]
+    assert lines["months run / episode"].split()[-1] == "6"              # all 6 months: the value, no CI
+    assert "ended by an incident" not in text
+
+
+def test_against_prints_the_incident_difference(capsys):
+    from agents.evaluation import paired_difference
+
+    assert main(ARGS + ["--policy", "do-nothing", "--against", "practice-rules"]) == 0
+    text = capsys.readouterr().out
+    line = next(t for t in text.splitlines() if t.startswith("incidents / episode difference vs practice-rules"))
+    import gymnasium as gym
+
+    env_id = "tunnelgym/TunnelMaintenanceSmall-v1"
+    kw = {"horizon_months": 6, "max_episode_steps": 6}
+    env = gym.make(env_id, **kw)
+    a, b = (evaluate_policy_episodes(make_heuristic(n, env), env_id, 3, 4, env_kwargs=kw)
+            for n in ("do-nothing", "practice-rules"))
+    d = paired_difference(a, b, metric="safety_incidents", seed=4)
+    assert line.split("(paired)")[1].strip() == f"{d['mean']:.3g}, 95 % CI [{d['ci_low']:.3g}, {d['ci_high']:.3g}]"
+    assert "cost difference vs practice-rules (paired)" in text
 
 
 def test_errors(capsys):

@@ -26,7 +26,7 @@ distributed = pytest.importorskip(
 
 from tunnelgym.cli import main  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 THRESHOLDS = ["thresholds", "--mode", "fast", "--speeds", "80,100", "--wavelengths", "20,40",
               "--max-depth", "0.3", "--no-cache", "--no-progress"]
 EVALUATE = ["evaluate", "--policy", "practice-rules", "--env", SMALL, "--episodes", "6",

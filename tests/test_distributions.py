@@ -162,7 +162,7 @@ def test_training_uses_the_padded_distribution_and_stays_reproducible(tmp_path, 
     hp = {"n_steps": 16, "batch_size": 16, "n_epochs": 2, "policy_kwargs": {"net_arch": [16]}}
     kw = dict(n_envs=2, hyperparams=hp, env_kwargs={"horizon_months": 8, "max_episode_steps": 8}, eval_freq=0,
               eval_episodes=1, progress=False, tensorboard=False, torch_threads=1)
-    env = "tunnelgym/TunnelMaintenanceSmall-v0"
+    env = "tunnelgym/TunnelMaintenanceSmall-v1"
     runs = [train("maskable-ppo", env, 64, 3, tmp_path / f"r{i}", **kw) for i in range(2)]
     assert 16 in calls and 2 in calls  # updates (batches of 16) and rollouts (2 envs) went through it
     a, b = (load_file(str(r.policy_path.with_suffix(".safetensors"))) for r in runs)

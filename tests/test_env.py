@@ -12,7 +12,7 @@ import tunnelgym
 from tunnelgym.costs import restriction_delay_s
 from tunnelgym.env import FEATURES, WORKS_GROUT, WORKS_SHIM, TunnelMaintenanceEnv
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 
 
 def _env(n=4, **kw):
@@ -29,7 +29,7 @@ def test_gymnasium_check_env(env_id):
 
     env = gym.make(env_id)
     check_env(env.unwrapped, skip_render_check=True)
-    assert env.spec.max_episode_steps == 120
+    assert env.spec.max_episode_steps is None and env.unwrapped.horizon_months == 120  # the env ends itself
     assert env.unwrapped.n_sections == tunnelgym.ENV_IDS[env_id]
 
 
@@ -217,8 +217,8 @@ def test_shims_never_exceed_the_reserve():
         a[1::2] = 0
         a[2 * (month % 4) + 1] = WORKS_SHIM
         env.step(a)
-        assert env.shim_m.max() <= H + 1e-15
-        assert np.all(env.shim_reserve_m() >= -1e-15)
+        assert env.shim_m.min() >= 0.0 and env.shim_m.max() <= H
+        assert np.all(env.shim_reserve_m() >= 0.0)
     assert env.shim_m.max() == pytest.approx(H)  # deep troughs use it all
 
 
@@ -235,20 +235,51 @@ def test_shimming_corrects_the_rail():
     env.step(a)
     after = env.true_chord_offset_m()
     assert after[i] < 0.5 * before[i]
+    # the rail brought to the regional level, not above it (a month's growth since: the rail
+    # map's negative lobes raise it beside a growing trough: 5 um measured here)
+    level = (env.rail_m - env.process.regional_m)[env._own_index[i]]
+    assert level.min() > -5e-5
 
 
 def test_grouting_uplift_loss_and_resumed_rate():
+    from tunnelgym.costs import cells_touched
+
     sc = {"monitoring": {"irregularity": "none"}, "events": {"rate_per_km_year": 0.0}}
     env = _env(n=4, scenario=sc)
     env.reset(seed=0)
-    for _ in range(24):
+    for _ in range(23):
         env.step(_idle(env))
     i = int(np.argmax(env.measured_depth_m))
+    a = _idle(env)
+    a[2 * i + 1] = WORKS_SHIM
+    env.step(a)                                   # the trough shimmed, then grouted
     ks = env.process.troughs_in(i * 100.0, (i + 1) * 100.0)
     mult_before = env.process.troughs.multiplier[ks].copy()
     a = _idle(env)
     a[2 * i + 1] = WORKS_GROUT
     uplift_before = env.uplift_m.copy()
+    # the works alone (a copy): the lift, then the fasteners readjusted on the lifted rail map
+    c = pickle.loads(pickle.dumps(env))
+    cost = c._do_works(a[1::2].copy())
+    w, cc = env.scenario.works, env.scenario.costs
+    reg = c.process.regional_m
+    np.testing.assert_array_equal(c.rail_settled_m, c.rail_operator.apply(c.settlement_m))
+    np.testing.assert_array_equal(c.rail_m, c.rail_settled_m - c.shim_m)
+    i0, i1 = env._section_bounds_of()[i][:2]
+    reach = env._taper_points + env.rail_operator.half_width           # taper + the rail map's
+    lo, hi = i0 - reach, i1 + reach
+    out = np.ones(env.shim_m.size, bool)
+    out[lo:hi] = False
+    np.testing.assert_array_equal(c.shim_m[out], env.shim_m[out])      # only the lifted stretch
+    assert np.all(c.shim_m[lo:hi] <= np.maximum(c.rail_settled_m - reg, 0.0)[lo:hi])
+    removed = env.shim_m - c.shim_m
+    assert removed.min() >= 0.0 and removed.max() > w.shim_min_change_m    # shims came out
+    cp = env._cell_points
+    first_cell = i0 - cp * int(np.ceil((i0 - lo) / cp))             # the sections' cell grid
+    lift_cells = cells_touched((c.uplift_m - uplift_before)[i0:i1], cp, w.shim_min_change_m)
+    shim_cells = cells_touched(removed[first_cell:hi], cp, w.shim_min_change_m)
+    assert shim_cells > 0
+    assert cost == max(1, lift_cells) * cc.grout_per_cell_cny + shim_cells * cc.shim_per_cell_cny
     env.step(a)
     log = env.grout_log[-1]
     w = env.scenario.works

@@ -274,19 +274,33 @@ def test_step_kernels_equal_the_numpy_formulas():
 
 
 def test_works_kernels_equal_the_numpy_formulas():
+    """shim_section / shim_profile, readjust_section / readjust_profile and grout_section are
+    the numpy statements of tests/reference/works.py and grout_lift, to the bit (sections at the
+    line's ends included: run-outs cut by the grid)."""
+    from tunnelgym.works import readjust_profile, readjust_section
+
+    from reference.works import cells_changed_reference, readjust_profile_reference, shim_profile_reference
+
     rng = np.random.default_rng(8)
     n = 900
     for _ in range(200):
         rail = np.cumsum(rng.normal(0, 1e-3, n))
         reg = rng.normal(0, 1e-3, n)
         old = np.clip(rng.normal(0.0, 0.004, n), 0.0, None)
-        i0 = int(rng.integers(0, 300))
-        i1 = i0 + int(rng.integers(1, 400))
+        i0 = int(rng.integers(0, 500))
+        i1 = min(n, i0 + int(rng.integers(1, 400)))
         H, runout, cp, thr = 0.01, int(rng.integers(0, 30)), int(rng.integers(1, 30)), 5e-4
         new, cells = shim_section(rail, reg, old, i0, i1, H, runout, cp, thr)
-        ref = shim_profile(rail - reg, old, i0, i1, H, runout)
+        ref = shim_profile_reference(rail - reg, old, i0, i1, H, runout)
         np.testing.assert_array_equal(new, ref)
+        np.testing.assert_array_equal(shim_profile(rail - reg, old, i0, i1, H, runout), ref)
         assert cells == cells_touched((ref - old)[i0:i1], cp, thr)
+        c0 = max(0, i0 - int(rng.integers(0, 2 * cp)))
+        new, cells = readjust_section(rail, reg, old, i0, i1, c0, cp, thr)
+        ref = readjust_profile_reference(rail - reg, old, i0, i1)
+        np.testing.assert_array_equal(new, ref)
+        np.testing.assert_array_equal(readjust_profile(rail - reg, old, i0, i1), ref)
+        assert cells == cells_changed_reference(old, ref, i1, c0, cp, thr)
         taper, u = int(rng.integers(0, 20)), float(rng.uniform(0.001, 0.03))
         lo, lift, top = grout_section(rail, reg, i0, i1, u, taper)
         lo_ref, lift_ref = grout_lift(rail - reg, i0, i1, u, taper)

@@ -271,7 +271,7 @@ def test_peaks_line_is_evaluate_line():
 
     import tunnelgym  # noqa: F401
 
-    env = gym.make("tunnelgym/TunnelMaintenanceSmall-v0")
+    env = gym.make("tunnelgym/TunnelMaintenanceSmall-v1")
     u = env.unwrapped
     env.reset(seed=3)
     for _ in range(5):

@@ -9,7 +9,7 @@ import pytest
 import tunnelgym  # noqa: F401
 
 # the "module:id" form imports tunnelgym (and so registers the ids) in spawned workers too
-SMALL = "tunnelgym:tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym:tunnelgym/TunnelMaintenanceSmall-v1"
 
 
 def _single_rollout(seed, actions):

@@ -10,7 +10,7 @@ import tunnelgym  # noqa: F401  (registers the ids)
 from agents.evaluation import EpisodeStats, bootstrap_ci, evaluate_policy_episodes, paired_difference, summarize
 from agents.heuristics import DoNothing, PracticeRules, ThresholdMaintenance
 
-ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v0"
+ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 12}
 
 
@@ -38,7 +38,8 @@ def test_same_seed_same_statistics(env, do_nothing_stats):
     for a, b in zip(do_nothing_stats.rows(), again.rows()):
         assert a == b
     assert np.all(do_nothing_stats.cost > 0)
-    assert np.all(do_nothing_stats.steps[~do_nothing_stats.terminated] == 12)
+    # v1: every episode runs to the horizon and ends there as terminated
+    assert np.all(do_nothing_stats.steps == 12) and np.all(do_nothing_stats.terminated)
 
 
 def hand_roll(env, pol, seed):
@@ -76,14 +77,19 @@ def test_matches_a_hand_rolled_loop(env, busy_stats):
     assert busy_stats.works.sum() > 0
 
 
-def test_incidents_and_comfort_counted():
-    """Soft clay, seed 26: a safety incident ends the episode early; seed 27: comfort only."""
-    kw = {"horizon_months": 12, "scenario": "soft_clay"}
+@pytest.mark.parametrize("terminate", [False, True])
+def test_incidents_and_comfort_counted(terminate):
+    """Tight limits (Q/P 0.105, car-body acceleration 0.2 m/s^2): incidents and comfort exceedances
+    counted as a hand roll counts them; with ``terminate_on_incident`` the episodes end early."""
+    sc = {"safety": {"derailment_coefficient_limit": 0.105, "car_body_acc_limit_m_s2": 0.2,
+                     "terminate_on_incident": terminate}}
+    kw = {"horizon_months": 12, "scenario": sc}
     e = gym.make(ENV_ID, **kw)
     pol = DoNothing.for_env(e)
     st = evaluate_policy_episodes(pol, ENV_ID, 2, seed=26, env_kwargs=kw)
-    assert st.safety_incidents[0] > 0 and st.terminated.tolist() == [True, False]
-    assert st.steps[0] < 12 and st.comfort_exceedances.sum() > 0
+    assert st.safety_incidents.min() > 0 and st.comfort_exceedances.min() > 0
+    assert st.terminated.all()
+    assert np.all(st.steps < 12) if terminate else np.all(st.steps == 12)
     for i, row in enumerate(st.rows()):
         assert_row_matches(row, hand_roll(e, pol, 26 + i))
     e.close()
@@ -190,3 +196,80 @@ def test_batched_bootstrap_equals_one_block(monkeypatch):
     assert (lo, hi) == (float(one.confidence_interval.low), float(one.confidence_interval.high))
     monkeypatch.setattr(ev, "BOOTSTRAP_BLOCK", 10**12)  # one block
     assert bootstrap_ci(x, seed=4) == (lo, hi)
+
+
+def _hand_stats(incidents, steps, cost=None):
+    """EpisodeStats built by hand (seeds 0..n-1), nothing but the given arrays varying."""
+    n = len(incidents)
+    zeros = np.zeros(n, np.int64)
+    return EpisodeStats(seeds=np.arange(n, dtype=np.int64),
+                        cost=np.asarray(cost if cost is not None else np.linspace(1.0, 2.0, n), float),
+                        comfort_exceedances=zeros, safety_incidents=np.asarray(incidents, np.int64),
+                        restricted_section_months=zeros, works=zeros, steps=np.asarray(steps, np.int64),
+                        terminated=np.ones(n, bool), policy="hand")
+
+
+def _wilson_closed_form(k, n, z=1.959963984540054):
+    """Wilson (1927): (p + z²/2n ± z sqrt(p(1-p)/n + z²/4n²)) / (1 + z²/n)."""
+    p = k / n
+    centre, half = p + z * z / (2 * n), z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (centre - half) / (1 + z * z / n), (centre + half) / (1 + z * z / n)
+
+
+def test_safety_summary_of_hand_built_episodes():
+    """3 of 10 episodes with an incident (6 incidents in all), every episode 120 months."""
+    incidents = [0, 0, 2, 0, 1, 0, 0, 0, 3, 0]
+    st = _hand_stats(incidents, [120] * 10)
+    s = summarize(st, seed=3)
+    assert s["mean_safety_incidents"] == pytest.approx(0.6)
+    assert (s["safety_incidents_ci_low"], s["safety_incidents_ci_high"]) == bootstrap_ci(incidents, seed=3)
+    assert 0.0 <= s["safety_incidents_ci_low"] < 0.6 < s["safety_incidents_ci_high"]
+    assert s["incident_fraction"] == 0.3
+    lo, hi = _wilson_closed_form(3, 10)
+    assert (s["incident_fraction_ci_low"], s["incident_fraction_ci_high"]) == pytest.approx((lo, hi), rel=1e-12)
+    assert (lo, hi) == pytest.approx((0.10779126740630102, 0.6032218525388546), rel=1e-12)
+    assert (s["mean_months"], s["months_ci_low"], s["months_ci_high"]) == (120.0, 120.0, 120.0)
+    assert "terminated_fraction" not in s and "mean_steps" not in s
+
+
+def test_safety_summary_without_incidents_and_uneven_months():
+    steps = [12, 12, 7, 12, 3, 12, 12, 9]
+    s = summarize(_hand_stats([0] * 8, steps), seed=0)
+    assert s["mean_safety_incidents"] == 0.0 and s["safety_incidents_ci_low"] == s["safety_incidents_ci_high"] == 0.0
+    # Wilson at k = 0: [0, z²/(n + z²)], not the bootstrap's point
+    z2 = 1.959963984540054 ** 2
+    assert s["incident_fraction"] == 0.0 and s["incident_fraction_ci_low"] == pytest.approx(0.0, abs=1e-15)
+    assert s["incident_fraction_ci_high"] == pytest.approx(z2 / (8 + z2), rel=1e-12)
+    assert s["mean_months"] == pytest.approx(np.mean(steps))
+    assert (s["months_ci_low"], s["months_ci_high"]) == bootstrap_ci(steps, seed=0)
+    assert s["months_ci_low"] < s["mean_months"] < s["months_ci_high"] <= 12.0
+    full = summarize(_hand_stats([1] * 8, steps), seed=0)      # every episode: Wilson [z²/(n + z²) below 1, 1]
+    assert full["incident_fraction"] == 1.0 and full["incident_fraction_ci_high"] == pytest.approx(1.0)
+    assert full["incident_fraction_ci_low"] == pytest.approx(8 / (8 + z2), rel=1e-12)
+
+
+def test_wilson_ci_and_its_errors():
+    from scipy.stats import binomtest
+
+    from agents.evaluation import wilson_ci
+
+    for k, n, cl in [(3, 10, 0.95), (0, 1, 0.95), (17, 1000, 0.9)]:
+        ci = binomtest(k, n).proportion_ci(confidence_level=cl, method="wilson")
+        assert wilson_ci(k, n, cl) == (ci.low, ci.high)
+    assert wilson_ci(3, 10) == pytest.approx(_wilson_closed_form(3, 10), rel=1e-12)
+    with pytest.raises(ValueError, match="n=0"):
+        wilson_ci(0, 0)
+    with pytest.raises(ValueError, match="k=11"):
+        wilson_ci(11, 10)
+    with pytest.raises(ValueError, match="k=-1"):
+        wilson_ci(-1, 10)
+    with pytest.raises(ValueError, match="confidence_level"):
+        wilson_ci(1, 10, 1.0)
+
+
+def test_paired_difference_of_incidents():
+    a = _hand_stats([0, 2, 1, 0, 3], [12] * 5)
+    b = _hand_stats([1, 0, 1, 0, 0], [12] * 5)
+    d = paired_difference(a, b, metric="safety_incidents", n_resamples=999)
+    assert d["differences"].tolist() == [-1.0, 2.0, 0.0, 0.0, 3.0] and d["mean"] == pytest.approx(0.8)
+    assert d["ci_low"] <= d["mean"] <= d["ci_high"]

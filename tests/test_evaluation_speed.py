@@ -19,8 +19,8 @@ from agents.heuristics import HEURISTICS, PracticeRules, ThresholdMaintenance, m
 from agents.policy_spec import policy_spec
 from solver.sweeps.parallel import make_executor
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
-STANDARD = "tunnelgym/TunnelMaintenance-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
+STANDARD = "tunnelgym/TunnelMaintenance-v1"
 
 
 def reference_sample_german_fft(length_m, dx_m, level_or_spectrum, rng, wavelength_min_m=1.0,

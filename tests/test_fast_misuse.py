@@ -125,8 +125,8 @@ def test_other_entry_points_check_the_same(fe):
         LineEvaluator(fe, [80.0, 25.0], 0.5, 20, n_rows=1)
 
 
-ENV_IDS = ("tunnelgym/TunnelMaintenanceSmall-v0", "tunnelgym/TunnelMaintenance-v0",
-           "tunnelgym/TunnelMaintenanceLarge-v0")
+ENV_IDS = ("tunnelgym/TunnelMaintenanceSmall-v1", "tunnelgym/TunnelMaintenance-v1",
+           "tunnelgym/TunnelMaintenanceLarge-v1")
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

@@ -19,7 +19,7 @@ from agents.heuristics import (
 )
 from tunnelgym.env import FEATURE_SCALE, FEATURES
 
-ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v0"
+ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v1"
 N = 4
 L = 4
 NAMES = [f[0] for f in FEATURES]

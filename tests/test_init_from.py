@@ -12,8 +12,8 @@ import torch  # noqa: E402
 from agents.policy_io import load_policy  # noqa: E402
 from agents.training import train  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
-STANDARD = "tunnelgym/TunnelMaintenance-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
+STANDARD = "tunnelgym/TunnelMaintenance-v1"
 KW = {"horizon_months": 6, "max_episode_steps": 6}
 SECTIONS = {"policy": "SectionPolicy", "n_steps": 12, "batch_size": 12, "n_epochs": 1,
             "policy_kwargs": {"net_arch": {"pi": [8], "vf": [8]}, "activation_fn": "tanh"},

@@ -15,7 +15,7 @@ from agents.heuristics import HEURISTICS, make_heuristic
 from agents.optimise import OptimisationResult, optimise_heuristic
 from solver.sweeps.parallel import InProcessExecutor
 
-ENV = "tunnelgym/TunnelMaintenanceSmall-v0"
+ENV = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 6, "max_episode_steps": 6}
 
 

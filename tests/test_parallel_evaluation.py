@@ -14,7 +14,7 @@ from agents.policy_spec import PolicySpec, policy_spec
 from solver.sweeps.parallel import make_executor
 from tunnelgym.cli import main
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 6, "max_episode_steps": 6}
 
 
@@ -77,6 +77,23 @@ def test_saved_policy_evaluates_from_the_cli(tmp_path, capsys):
     ref = evaluate_policy_episodes(spec.build(gym.make(SMALL, **KW)), SMALL, 2, 3, env_kwargs=KW)
     assert out["mean_cost"] == pytest.approx(float(ref.cost.mean()), rel=1e-12)
     # a policy for the 4-section env refused on the 12-section one, before anything runs
-    assert main(["evaluate", "--policy", str(path), "--env", "tunnelgym/TunnelMaintenance-v0", "--episodes", "1",
+    assert main(["evaluate", "--policy", str(path), "--env", "tunnelgym/TunnelMaintenance-v1", "--episodes", "1",
                  "--horizon-months", "6"]) == 2
     assert "trained for observation shape" in capsys.readouterr().err
+
+
+def test_heuristic_with_parameters_by_name():
+    from agents.heuristics import SpeedRestrictionOnExceedance
+
+    spec = policy_spec("speed-restriction:fraction=0.95:lift_ratio=0.5")
+    assert spec.kind == "heuristic" and spec.heuristic == "speed-restriction"
+    assert spec.params == {"fraction": 0.95, "lift_ratio": 0.5}
+    pol = spec.build(gym.make(SMALL))
+    assert isinstance(pol, SpeedRestrictionOnExceedance) and pol.params["fraction"] == 0.95
+    assert pol.name == "speed-restriction:fraction=0.95:lift_ratio=0.5"
+    for bad, match in (("speed-restriction:fraction", "must read key=value"),
+                       ("speed-restriction:fraction=x", "must read key=value"),
+                       ("speed-restriction:nope=1", r"unknown parameter\(s\) \['nope'\]"),
+                       ("speed-restriction:fraction=99", "fraction=99.0 is out of range")):
+        with pytest.raises(ValueError, match=match):
+            policy_spec(bad)

@@ -14,7 +14,7 @@ pytest.importorskip("safetensors")
 from agents.policy_io import PolicyFileError, load_policy, policy_paths, save_policy  # noqa: E402
 from agents.training import make_training_env  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 6, "max_episode_steps": 6}
 
 
@@ -140,7 +140,7 @@ def test_mismatched_env_and_missing_files_are_refused(tmp_path):
     model, venv = _model("maskable-ppo", tmp_path)
     save_policy(model, tmp_path / "p", SMALL, KW, venv)
     with pytest.raises(PolicyFileError, match="trained for observation shape"):
-        load_policy(tmp_path / "p.json", env=gym.make("tunnelgym/TunnelMaintenance-v0"))
+        load_policy(tmp_path / "p.json", env=gym.make("tunnelgym/TunnelMaintenance-v1"))
     with pytest.raises(PolicyFileError, match="does not exist"):
         load_policy(tmp_path / "nothing.json")
     (tmp_path / "p.safetensors").unlink()

@@ -12,7 +12,7 @@ from agents.heuristics import make_heuristic  # noqa: E402
 from agents.pretrain import collect_demonstrations, discounted_returns, fill_normalization, pretrain  # noqa: E402
 from agents.training import make_training_env, read_learning_curve, train  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 12, "max_episode_steps": 12}
 
 

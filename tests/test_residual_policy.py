@@ -24,9 +24,25 @@ from agents.residual_policy import (  # noqa: E402
 )
 from agents.training import load_hyperparameters, make_training_env, train  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 12, "max_episode_steps": 12}
-TEACHER = "tuned-practice-rules-small"
+
+
+@pytest.fixture(scope="module")
+def tuned_teacher(tmp_path_factory):
+    """A tuned-heuristic file for the small env (practice-rules with other thresholds): a teacher
+    given by file, as the hyperparameter files name one."""
+    from agents.heuristics import PracticeRules
+    from agents.optimise import OptimisationResult
+
+    defaults = {k: v[0] for k, v in PracticeRules.param_specs().items()}
+    best = dict(defaults, shim_chord_mm=1.0, level1_chord_mm=9.0, grout_reserve_mm=12.0)   # works early on
+    res = OptimisationResult(heuristic="practice-rules", env_id=SMALL, env_kwargs={}, seed=0, n_episodes=1,
+                             n_trials=1, sampler="tpe", searched=["shim_chord_mm"], best_params=best,
+                             best_value=1.0, default_params=defaults, default_value=2.0)
+    path = tmp_path_factory.mktemp("teacher") / "tuned-practice-rules-small.json"
+    res.to_json(path)
+    return str(path)
 
 
 def _episode(env, actor, seed, maskable):
@@ -45,7 +61,8 @@ def _episode(env, actor, seed, maskable):
 
 @pytest.mark.parametrize("cls,maskable", [(MaskableResidualActorCriticPolicy, True),
                                           (ResidualActorCriticPolicy, False)])
-def test_untrained_policy_acts_as_its_teacher(cls, maskable):
+def test_untrained_policy_acts_as_its_teacher(cls, maskable, tuned_teacher):
+    TEACHER = tuned_teacher
     env = gym.make(SMALL, **KW)
     pol = cls(env.observation_space, env.action_space, lambda _: 1e-3, net_arch=[32], teacher=TEACHER)
     teacher = policy_spec(TEACHER).build(env)
@@ -93,8 +110,6 @@ def test_bad_teachers_and_prior_are_refused(tmp_path):
         ResidualActorCriticPolicy(*args, teacher="practice-rules", prior_logit=-1.0)
     with pytest.raises(ValueError, match="is neither a heuristic"):
         teacher_spec("no-such-policy")
-    with pytest.raises(ValueError, match="is a learnt policy"):
-        teacher_spec("maskable-ppo-small")
     hp = {"policy": "ResidualPolicy", "n_steps": 12, "batch_size": 12, "n_epochs": 1,
           "policy_kwargs": {"net_arch": [8], "teacher": "practice-rules"}, "normalize": True}
     with pytest.raises(ValueError, match="norm_obs must be false"):
@@ -104,7 +119,8 @@ def test_bad_teachers_and_prior_are_refused(tmp_path):
               hyperparams={"policy": "MlpPolicy", "policy_kwargs": {"teacher": "practice-rules"}})
 
 
-def test_training_checkpoint_resume_save_and_reload(tmp_path):
+def test_training_checkpoint_resume_save_and_reload(tmp_path, tuned_teacher):
+    TEACHER = tuned_teacher
     hp = {"policy": "ResidualPolicy", "n_steps": 24, "batch_size": 24, "n_epochs": 2,
           "policy_kwargs": {"net_arch": [16], "activation_fn": "tanh", "teacher": TEACHER},
           "normalize": {"norm_obs": False, "norm_reward": True}}
@@ -115,6 +131,8 @@ def test_training_checkpoint_resume_save_and_reload(tmp_path):
     assert (r.timesteps, r2.timesteps) == (96, 144)
     meta = json.loads(Path(r2.policy_path).read_text())
     assert meta["architecture"] == "residual" and meta["teacher"] == teacher_spec(TEACHER)
+    with pytest.raises(ValueError, match="is a learnt policy"):
+        teacher_spec(r2.policy_path)
     loaded = load_policy(r2.policy_path, env=gym.make(SMALL, **KW))
     assert isinstance(loaded.policy, MaskableResidualActorCriticPolicy)
     from sb3_contrib import MaskablePPO
@@ -155,7 +173,8 @@ def test_make_training_env_keeps_raw_observations_for_the_teacher():
     np.testing.assert_array_equal(o[0], env.reset(seed=0)[0])
 
 
-def test_critic_warmup_freezes_the_actor_only(tmp_path, monkeypatch):
+def test_critic_warmup_freezes_the_actor_only(tmp_path, monkeypatch, tuned_teacher):
+    TEACHER = tuned_teacher
     import agents.training as training
 
     snapshots = []

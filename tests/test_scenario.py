@@ -93,4 +93,4 @@ def test_bad_scenario_fails_at_make(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text("events:\n  rate_per_km_year: -0.5\n")
     with pytest.raises(ValueError, match="events.rate_per_km_year=-0.5 is out of range"):
-        gym.make("tunnelgym/TunnelMaintenanceSmall-v0", scenario=str(p))
+        gym.make("tunnelgym/TunnelMaintenanceSmall-v1", scenario=str(p))

@@ -23,8 +23,8 @@ from agents.section_policy import (  # noqa: E402
 from agents.training import make_training_env, train  # noqa: E402
 from tunnelgym.env import FEATURES  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
-STANDARD = "tunnelgym/TunnelMaintenance-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
+STANDARD = "tunnelgym/TunnelMaintenance-v1"
 KW = {"horizon_months": 6, "max_episode_steps": 6}
 ARCH = {"net_arch": {"pi": [16, 16], "vf": [16]}}
 

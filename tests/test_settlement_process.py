@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tunnelgym.scenario import load_scenario
-from tunnelgym.settlement_process import SettlementProcess, power_law, trough_shape
+from tunnelgym.settlement_process import SettlementProcess, power_law, regular_mean_depth_10y_m, trough_shape
 
 X = np.arange(-60.0, 1265.0, 0.5)
 QUIET = {"hotspots": {"spacing_m": 1e6}, "events": {"rate_per_km_year": 0.0}}
@@ -24,20 +24,52 @@ def _run(sc, seeds, months=120, keep=(12, 120)):
 
 
 def test_mean_ten_year_depth_and_cv():
-    """Mean 10-year local depth = mean_depth_10y_m; CV of one trough's gamma process = cv_10y."""
+    """Mean 10-year local depth = mean_depth_10y_m (no hotspots); CV of one trough's gamma process = cv_10y."""
     sc = load_scenario(None, overrides={**QUIET, "troughs": {"depth_log_sigma": 0.0}})
     d = _run(sc, range(150))[120]
-    assert d.size > 1000
+    assert d.size > 700
     se = d.std() / np.sqrt(d.size)
-    assert abs(d.mean() - 0.040) < 4 * se
-    assert d.std() / d.mean() == pytest.approx(0.4, rel=0.08)
+    assert regular_mean_depth_10y_m(sc) == pytest.approx(sc.troughs.mean_depth_10y_m, rel=1e-3)
+    assert abs(d.mean() - sc.troughs.mean_depth_10y_m) < 4 * se
+    assert d.std() / d.mean() == pytest.approx(sc.troughs.cv_10y, rel=0.08)
 
 
 def test_mean_kept_with_spread_between_troughs():
     sc = load_scenario(None, overrides=QUIET)
     d = _run(sc, range(150))[120]
-    assert d.mean() == pytest.approx(0.040, rel=0.06)
+    assert d.mean() == pytest.approx(sc.troughs.mean_depth_10y_m, rel=0.06)
     assert d.std() / d.mean() > 0.5  # the lognormal spread adds to the process's CV
+
+
+def test_regular_mean_is_derived_from_the_mean_over_all_troughs():
+    """mu_r = mean (n_r + n_h) / (n_r + n_h E[F]): 6 regular troughs and 4 hotspots per km at F in 3-5."""
+    sc = load_scenario(None, overrides={"troughs": {"per_km": 6.0, "mean_depth_10y_m": 0.035},
+                                        "hotspots": {"spacing_m": 250.0, "factor_min": 3.0, "factor_max": 5.0}})
+    assert regular_mean_depth_10y_m(sc) == pytest.approx(0.035 * 10.0 / (6.0 + 4.0 * 4.0), rel=1e-12)
+    p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(0))
+    assert p.regular_mean_10y_m == regular_mean_depth_10y_m(sc)
+
+
+def test_mean_over_all_troughs_hotspots_included():
+    """Pooled over lines, the 10-year depth of all the troughs a line starts with has mean
+    mean_depth_10y_m; regular troughs mu_r, hotspots mu_r E[F]; a hotspot's 10-year mean is
+    mu_r F, F in [factor_min, factor_max] (no lognormal spread on top)."""
+    sc = load_scenario(None, overrides={"events": {"rate_per_km_year": 0.0}})
+    mu_r, hs = regular_mean_depth_10y_m(sc), sc.hotspots
+    every, hot = [], []
+    for s in range(200):
+        p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(s))
+        f = p.troughs.mu10_m[p.troughs.hotspot] / mu_r
+        assert np.all((f >= hs.factor_min) & (f <= hs.factor_max))
+        for _ in range(120):
+            p.step()
+        every.append(p.troughs.depth_m.copy())
+        hot.append(p.troughs.hotspot.copy())
+    d, h = np.concatenate(every), np.concatenate(hot)
+    assert 0.2 < h.mean() < 0.6  # hotspots are a large share of the troughs
+    assert d.mean() == pytest.approx(sc.troughs.mean_depth_10y_m, rel=0.05)
+    assert d[~h].mean() == pytest.approx(mu_r, rel=0.06)
+    assert d[h].mean() == pytest.approx(mu_r * 0.5 * (hs.factor_min + hs.factor_max), rel=0.05)
 
 
 def test_half_in_year_one_at_b_03():
@@ -70,8 +102,8 @@ def test_hotspots_and_troughs_per_km():
         p = SettlementProcess(sc, X, 1200.0, np.random.default_rng(s))
         n_hot.append(p.troughs.hotspot.sum())
         n_reg.append((~p.troughs.hotspot).sum())
-    assert np.mean(n_hot) == pytest.approx(1200 / 350, rel=0.1)
-    assert np.mean(n_reg) == pytest.approx(12.0, rel=0.05)
+    assert np.mean(n_hot) == pytest.approx(1200 / sc.hotspots.spacing_m, rel=0.1)
+    assert np.mean(n_reg) == pytest.approx(1.2 * sc.troughs.per_km, rel=0.05)
 
 
 def test_regional_drift_and_profile_sum():

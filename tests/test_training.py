@@ -14,7 +14,7 @@ from agents.policy_io import load_policy  # noqa: E402
 from agents.training import latest_checkpoint, load_hyperparameters, read_learning_curve, train  # noqa: E402
 from tunnelgym.cli import main  # noqa: E402
 
-SMALL = "tunnelgym/TunnelMaintenanceSmall-v0"
+SMALL = "tunnelgym/TunnelMaintenanceSmall-v1"
 KW = {"horizon_months": 12, "max_episode_steps": 12}
 HP = {"n_steps": 100, "batch_size": 100, "n_epochs": 2, "learning_rate": "lin_3e-4",
       "policy_kwargs": {"net_arch": [32, 32], "activation_fn": "tanh"},

@@ -23,7 +23,7 @@ from tunnelgym.cli import main
 from tunnelgym.env import WORKS_NAMES, TunnelMaintenanceEnv
 from tunnelgym.scenario import load_scenario
 
-ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v0"
+ENV_ID = "tunnelgym/TunnelMaintenanceSmall-v1"
 H = 8
 PLAN = {
     "horizon_months": H,
@@ -124,16 +124,16 @@ def _rest_works(seed: int, horizon: int) -> tuple[tuple[int, int, str], list]:
 
 
 def test_rest_policy_acts_where_the_plan_is_silent():
-    (m, s, _), base_rows = _rest_works(seed=0, horizon=12)
+    (m, s, _), base_rows = _rest_works(seed=1, horizon=12)
     res = run_whatif({"horizon_months": 12, "rest": "threshold-maintenance",
-                      "actions": [{"month": m, "section": s, "works": "none"}]}, seed=0)
+                      "actions": [{"month": m, "section": s, "works": "none"}]}, seed=1)
     assert res.rows[:m - 1] == base_rows[:m - 1]           # the rest policy's own months
     assert res.rows[m - 1][f"s{s}_works"] == "none" and res.rows[m - 1][f"s{s}_planned_works"] == "none"
 
     # a policy stepped by hand with the same overlay gives the same months
-    env = gym.make(ENV_ID, horizon_months=12, max_episode_steps=12)
+    env = gym.make(ENV_ID, horizon_months=12)
     pol = make_heuristic("threshold-maintenance", env)
-    obs, _ = env.reset(seed=0)
+    obs, _ = env.reset(seed=1)
     for row in res.rows:
         a, _ = pol.predict(obs, action_masks=env.unwrapped.action_masks())
         if row["month"] == m:
@@ -145,11 +145,11 @@ def test_rest_policy_acts_where_the_plan_is_silent():
 
 
 def test_planned_works_displace_the_rest_policy_beyond_capacity():
-    (m, s, w), _ = _rest_works(seed=0, horizon=12)
+    (m, s, w), _ = _rest_works(seed=1, horizon=12)
     cap = load_scenario().works.capacity_per_month
     others = [i for i in range(4) if i != s][:cap]
     res = run_whatif({"horizon_months": 12, "rest": "threshold-maintenance",
-                      "actions": [{"month": m, "section": others, "works": "shim"}]}, seed=0)
+                      "actions": [{"month": m, "section": others, "works": "shim"}]}, seed=1)
     row = res.rows[m - 1]
     assert [row[f"s{i}_works"] for i in others] == ["shim"] * cap and row[f"s{s}_works"] == "none"
     assert {"month": m, "section": s, "requested": w, "applied": "none",
@@ -175,8 +175,23 @@ def test_overridden_planned_works_are_reported():
     assert res.summary["overridden_planned"] == 2 and res.rows[1]["s0_works"] == "none"
 
 
+def test_an_incident_holds_the_planned_speed_at_the_lowest_level():
+    """After an incident the env's emergency restriction overrides the plan's speed (reported)."""
+    plan = {"horizon_months": 4, "scenario": {"safety": {"wheel_unloading_limit": 0.001}},
+            "actions": [{"month": 1, "section": 0, "speed_kmh": 60}]}
+    with pytest.warns(WhatIfWarning, match="planned 60 km/h became 25 km/h \\(emergency restriction\\)"):
+        res = run_whatif(plan, seed=0)
+    s = res.summary
+    assert s["months_run"] == 4 and s["terminated_month"] is None      # the incident ends nothing
+    assert res.rows[0]["s0_speed_kmh"] == 60.0 and res.rows[0]["incidents"] > 0
+    assert [r["s0_speed_kmh"] for r in res.rows[1:]] == [25.0, 25.0, 25.0]
+    held = [o for o in res.overridden if o["reason"] == "emergency restriction" and o["section"] == 0]
+    assert [o["month"] for o in held] == [2, 3, 4] and all(o["origin"] == "plan" for o in held)
+
+
 def test_an_incident_ends_the_run_and_later_entries_are_reported():
-    plan = {"horizon_months": 6, "scenario": {"safety": {"wheel_unloading_limit": 0.001}},
+    plan = {"horizon_months": 6, "scenario": {"safety": {"wheel_unloading_limit": 0.001,
+                                                         "terminate_on_incident": True}},
             "actions": [{"month": 1, "section": 0, "speed_kmh": 60},
                         {"month": 5, "section": 1, "works": "shim"}]}
     with pytest.warns(WhatIfWarning, match="1 plan entries later than that were not applied"):

@@ -19,18 +19,20 @@ EVALUATE_DESCRIPTION = (
     "environment for N episodes with reset seeds S, S+1, ..., S+N-1 (the same seeds for every "
     "policy, so differences are paired) and "
     "print the mean total cost (reward unit of the scenario, million CNY by default) with its "
-    "standard error and 95 % bootstrap confidence interval, comfort exceedances and safety "
-    "incidents per episode, restricted section-months and works. With --against, also the mean "
-    "paired difference to another policy with its 95 % CI.")
+    "standard error and 95 % bootstrap confidence interval; safety incidents per episode (95 % "
+    "bootstrap CI), the share of episodes with an incident (95 % Wilson score interval) and the "
+    "months run per episode (95 % bootstrap CI); comfort exceedances, restricted section-months "
+    "and works per episode. With --against, also the mean paired differences of cost and of "
+    "incidents per episode to another policy with their 95 % CIs.")
 
 
 def add_evaluate_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", required=True, metavar="NAME_OR_PATH",
                    help="a heuristic (do-nothing, speed-restriction, threshold-maintenance, "
-                        "preventive-grouting, practice-rules), a shipped learnt policy's name, or a "
-                        "JSON file: a saved learnt policy (tunnelgym train writes OUT/policy.json) or a "
-                        "tuned heuristic")
-    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v0", metavar="ID",
+                        "preventive-grouting, practice-rules), optionally with parameters "
+                        "(speed-restriction:fraction=0.95), a shipped policy's name, or a JSON file: a "
+                        "saved learnt policy (tunnelgym train writes OUT/policy.json) or a tuned heuristic")
+    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v1", metavar="ID",
                    help="environment id (default: %(default)s)")
     p.add_argument("--episodes", type=pos_int, default=100, metavar="N",
                    help="number of episodes (default: %(default)s)")
@@ -78,7 +80,6 @@ def run_evaluate(args: argparse.Namespace) -> int:
     kw: dict[str, Any] = {}
     if args.horizon_months is not None:
         kw["horizon_months"] = args.horizon_months
-        kw["max_episode_steps"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
     from solver.sweeps.parallel import make_executor
@@ -92,8 +93,14 @@ def run_evaluate(args: argparse.Namespace) -> int:
     out.update(policy=args.policy, env=args.env, seed=args.seed)
     if base is not None:
         d = paired_difference(stats, base, seed=args.seed)
-        out["against"] = {"policy": args.against, "mean_cost": summarize(base, seed=args.seed)["mean_cost"],
-                          "mean_difference": d["mean"], "ci_low": d["ci_low"], "ci_high": d["ci_high"]}
+        di = paired_difference(stats, base, metric="safety_incidents", seed=args.seed)
+        b = summarize(base, seed=args.seed)
+        out["against"] = {"policy": args.against, "mean_cost": b["mean_cost"],
+                          "mean_difference": d["mean"], "ci_low": d["ci_low"], "ci_high": d["ci_high"],
+                          "mean_safety_incidents": b["mean_safety_incidents"],
+                          "safety_incidents_difference": di["mean"],
+                          "safety_incidents_difference_ci_low": di["ci_low"],
+                          "safety_incidents_difference_ci_high": di["ci_high"]}
     if args.json:
         from .cli import _json_safe
 
@@ -103,15 +110,25 @@ def run_evaluate(args: argparse.Namespace) -> int:
             ("episodes (seeds)", f"{out['n_episodes']} ({args.seed}..{args.seed + args.episodes - 1})"),
             ("mean cost", f"{out['mean_cost']:.4g} +- {out['se_cost']:.2g} (SE), 95 % CI "
                           f"[{out['ci_low']:.4g}, {out['ci_high']:.4g}]"),
+            ("safety incidents / episode", f"{out['mean_safety_incidents']:.3g}, 95 % CI "
+                                           f"[{out['safety_incidents_ci_low']:.3g}, "
+                                           f"{out['safety_incidents_ci_high']:.3g}]"),
+            ("episodes with an incident", f"{100 * out['incident_fraction']:.3g} %, 95 % CI (Wilson) "
+                                          f"[{100 * out['incident_fraction_ci_low']:.3g}, "
+                                          f"{100 * out['incident_fraction_ci_high']:.3g}] %"),
+            ("months run / episode", f"{out['mean_months']:.4g}" + (
+                "" if out["months_ci_low"] == out["months_ci_high"] == out["mean_months"] else
+                f", 95 % CI [{out['months_ci_low']:.4g}, {out['months_ci_high']:.4g}]")),
             ("comfort exceedances / episode", f"{out['mean_comfort_exceedances']:.3g}"),
-            ("safety incidents / episode", f"{out['mean_safety_incidents']:.3g}"),
             ("restricted section-months / episode", f"{out['mean_restricted_section_months']:.3g}"),
-            ("works / episode", f"{out['mean_works']:.3g}"),
-            ("episodes ended by an incident", f"{100 * out['terminated_fraction']:.0f} %")]
+            ("works / episode", f"{out['mean_works']:.3g}")]
     if "against" in out:
         a = out["against"]
-        rows.append((f"paired difference vs {a['policy']}",
+        rows.append((f"cost difference vs {a['policy']} (paired)",
                      f"{a['mean_difference']:.4g}, 95 % CI [{a['ci_low']:.4g}, {a['ci_high']:.4g}]"))
+        rows.append((f"incidents / episode difference vs {a['policy']} (paired)",
+                     f"{a['safety_incidents_difference']:.3g}, 95 % CI [{a['safety_incidents_difference_ci_low']:.3g}, "
+                     f"{a['safety_incidents_difference_ci_high']:.3g}]"))
     w = max(len(k) for k, _ in rows)
     for k, v in rows:
         sys.stdout.write(f"{k:<{w}}  {v}\n")

@@ -13,14 +13,16 @@ from .cli_types import nonneg_int, pos_int
 BENCH_HELP = "benchmark all policies on the same seeds (Markdown, CSV, JSON, plot)"
 BENCH_DESCRIPTION = (
     "Evaluate every heuristic, the shipped tuned heuristics and the shipped learnt policies for --env "
-    "(or the --policies given) on the reset seeds S..S+N-1, and report mean cost with its 95 % bootstrap "
-    "CI, safety incidents, comfort exceedances, restrictions and works per episode, and each policy's "
-    "mean paired difference to the best heuristic with its CI. --out DIR writes bench.md, bench.csv, "
-    "bench.json and bench.png; --json prints the rows as a JSON list.")
+    "(or the --policies given) on the reset seeds S..S+N-1, and report per episode the mean cost, the "
+    "safety incidents and the months run, each with its 95 % bootstrap CI, the share of episodes with an "
+    "incident with its 95 % Wilson score interval, comfort exceedances, restrictions and works, and each "
+    "policy's mean paired difference to the best heuristic with its CI. --out DIR writes bench.md, "
+    "bench.csv, bench.json and bench.png (cost and incidents per episode); --json prints the rows as a "
+    "JSON list.")
 
 
 def add_bench_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v0", metavar="ID",
+    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v1", metavar="ID",
                    help="environment id (default: %(default)s)")
     p.add_argument("--episodes", type=pos_int, default=100, metavar="N", help="episodes per policy (default: 100)")
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="first reset seed (default: 0)")
@@ -48,7 +50,7 @@ def run_bench(args: argparse.Namespace) -> int:
         raise ValueError(f"--env {args.env!r} is not a registered id: must be one of {ids}")
     kw: dict[str, Any] = {}
     if args.horizon_months is not None:
-        kw.update(horizon_months=args.horizon_months, max_episode_steps=args.horizon_months)
+        kw["horizon_months"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
     policies = None

@@ -21,7 +21,7 @@ OPTIMISE_DESCRIPTION = (
 def add_optimise_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heuristic", required=True, metavar="NAME",
                    help="speed-restriction, threshold-maintenance, preventive-grouting or practice-rules")
-    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v0", metavar="ID",
+    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v1", metavar="ID",
                    help="environment id (default: %(default)s)")
     p.add_argument("--trials", type=pos_int, default=50, metavar="N", help="trials (default: 50)")
     p.add_argument("--episodes", type=pos_int, default=50, metavar="N", help="episodes per trial (default: 50)")
@@ -43,7 +43,7 @@ def run_optimise(args: argparse.Namespace) -> int:
 
     kw: dict[str, Any] = {}
     if args.horizon_months is not None:
-        kw.update(horizon_months=args.horizon_months, max_episode_steps=args.horizon_months)
+        kw["horizon_months"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
     params = None if args.params is None else [p.strip() for p in args.params.split(",") if p.strip()]

@@ -26,7 +26,7 @@ TRAIN_DESCRIPTION = (
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", required=True, choices=("ppo", "maskable-ppo"), help="algorithm")
-    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v0", metavar="ID",
+    p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v1", metavar="ID",
                    help="environment id (default: %(default)s)")
     p.add_argument("--timesteps", type=pos_int, default=None, metavar="N",
                    help="total env steps (default: n_timesteps of the hyperparameter entry; rounded up "
@@ -77,7 +77,6 @@ def run_train(args: argparse.Namespace) -> int:
     kw = {}
     if args.horizon_months is not None:
         kw["horizon_months"] = args.horizon_months
-        kw["max_episode_steps"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
     try:

@@ -8,6 +8,15 @@ Delay of one train through a restriction zone of length L_z at v_r below the lin
 it, accelerating back at a). A zone is a maximal run of adjacent sections restricted to the
 same speed; adjacent zones at different speeds are counted as separate zones (each with its own
 braking and acceleration: an upper bound of the exact running-time loss).
+
+A safety incident is priced as the operator's response (:func:`incident_cost_cny`): the risk
+penalty P plus a closure of the section for inspection of h_c hours at the closure cost per hour
+
+    c_h = (trains/day x passengers / operating hours) x detour time x value of time + bus bridge cost/h
+
+(every passenger who would have crossed the section rides the replacement bus). A line closed for
+good (an episode ended at an incident with ``safety.terminate_on_incident``) costs
+c_h x operating hours x days per step each month left (:func:`closed_line_cost_per_step`).
 """
 
 from __future__ import annotations
@@ -16,7 +25,7 @@ import numpy as np
 
 from solver.config import jit
 
-from .scenario import CostSpec
+from .scenario import CostSpec, SafetySpec
 
 SECONDS_PER_HOUR = 3600.0
 
@@ -118,6 +127,23 @@ def comfort_cost_of_count(n_exceeding: int, c: CostSpec) -> float:
     """:func:`comfort_cost_cny` of ``n_exceeding`` sections over the comfort limit."""
     passages = c.trains_per_day * c.days_per_step * c.passengers_per_train
     return float(n_exceeding) * passages * c.comfort_cost_per_passage_cny
+
+
+def closure_cost_per_hour(c: CostSpec) -> float:
+    """c_h (CNY/h) of a section closed to trains: passengers per hour x detour time x value of time
+    + the bus bridge's operating cost per hour (module docstring)."""
+    passengers_per_hour = c.trains_per_day * c.passengers_per_train / c.operating_hours_per_day
+    return passengers_per_hour * c.bus_bridge_detour_h * c.value_of_time_cny_per_h + c.bus_bridge_cny_per_h
+
+
+def incident_cost_cny(c: CostSpec, s: SafetySpec) -> float:
+    """The operator's response to one incident (CNY): penalty + closure_hours x c_h."""
+    return s.incident_penalty_cny + s.closure_hours * closure_cost_per_hour(c)
+
+
+def closed_line_cost_per_step(c: CostSpec) -> float:
+    """A month (one step) of a line closed for good (CNY): c_h x operating hours x days per step."""
+    return closure_cost_per_hour(c) * c.operating_hours_per_day * c.days_per_step
 
 
 def cells_touched(change_m: np.ndarray, cell_points: int, threshold_m: float) -> int:

@@ -12,10 +12,16 @@ from gymnasium import spaces
 from solver.config import jit
 from solver.rail_operator import RailDeformationOperator, _polyphase_apply
 
-from .costs import DelayTable, _zone_delay_sum, comfort_cost_of_count
+from .costs import (
+    DelayTable,
+    _zone_delay_sum,
+    closed_line_cost_per_step,
+    closure_cost_per_hour,
+    comfort_cost_of_count,
+)
 from .scenario import Scenario, load_scenario
 from .settlement_process import SettlementProcess
-from .works import GroutCampaign, draw_campaign, grout_apply, shim_section
+from .works import GroutCampaign, draw_campaign, grout_apply, rail_map_stretch, readjust_section, shim_section
 
 if TYPE_CHECKING:
     from solver.fast import FastEvaluator, FastResult, LineEvaluator
@@ -70,37 +76,66 @@ class TunnelMaintenanceEnv(gym.Env):
     ``MultiDiscrete([L, 3] * n_sections)``: per section (in order) the speed level
     (0 = 80 km/h line speed, 1..L-1 the restrictions 60, 45, 25 km/h, ``speeds.levels_kmh``)
     and the works (0 none, 1 fastener shimming, 2 grouting). Speed limits take effect at once.
+    Works are done at the start of the month, before its settlement growth: the groutings first
+    (in section order), each followed in the same possession by a readjustment of the fasteners
+    over the lifted stretch (shims taken out where the lifted rail would stand above the
+    regional level), then the shimmings, which bring the section's rail to the regional level
+    on the lifted rail map (shims clip(d, 0, H), d = rail - regional) and run out over
+    ``works.shim_runout_m`` into the shims beyond, never above the dip there
+    (:mod:`tunnelgym.works`).
     :meth:`action_masks` gives the flat boolean mask in sb3-contrib's MultiDiscrete layout
     (``L + 3`` entries per section): shimming is masked when less than
-    ``works.shim_min_reserve_m`` of reserve remains (unless the section was grouted since it was
-    last shimmed: the fasteners are then readjusted), grouting within
-    ``works.grout_min_interval_months`` of the last campaign, and all works when the monthly
-    capacity is 0. Choices that still break a constraint are overridden, never silently:
-    a masked works choice becomes "none"; beyond the capacity (``works.capacity_per_month``),
-    works are kept in order of the measured 10 m-chord offset (largest first, then lower section
-    index) and the rest become "none". Every override is listed in ``info["overridden"]``.
+    ``works.shim_min_reserve_m`` of reserve remains, grouting within
+    ``works.grout_min_interval_months`` of the last campaign, all works when the monthly
+    capacity is 0, and every speed level but the lowest in a section under an emergency
+    restriction (see Rewards). Choices that still break a constraint are overridden, never
+    silently: a speed above an emergency restriction becomes the lowest level (listed in
+    ``info["speed_overridden"]``); a masked works choice becomes "none"; beyond the capacity
+    (``works.capacity_per_month``), works are kept in order of the measured 10 m-chord offset
+    (largest first, then lower section index) and the rest become "none" (listed in
+    ``info["overridden"]``). ``info["action_executed"]`` is the action carried out, in the
+    action's layout.
 
     ## Observation Space
     ``observation="flat"`` (default): a float32 ``Box`` of ``9 n_sections + 1`` values, per
     section (in order) the features of :data:`FEATURES` scaled to order one and clipped to
-    their bounds, then the fraction of the horizon left. They come from the monthly levelling
-    survey (points every ``monitoring.point_spacing_m`` with Gaussian noise
-    ``monitoring.levelling_noise_m``) of the rail's settlement-induced profile (the fixed
-    irregularity is the survey's as-built baseline and is not part of it), the works history
-    and the last indices. ``observation="dict"``: the same values under their names, each of
-    shape ``(n_sections,)``, plus ``time_left`` of shape ``(1,)``. The true state is only in
-    ``info``.
+    their bounds, then the fraction of the horizon left. What an operator measures:
+
+    * ``depth``, ``chord_offset``, ``growth``: the monthly levelling survey (points every
+      ``monitoring.point_spacing_m`` with Gaussian noise ``monitoring.levelling_noise_m``) of
+      the rail's settlement-induced profile (the fixed irregularity is the survey's as-built
+      baseline and is not part of it);
+    * ``car_body_acc``, ``wheel_unloading``, ``derailment_coefficient``: the last month's
+      indices as measured, ``max(0, x (1 + sigma z))`` with z ~ N(0, 1) and the relative noise
+      ``monitoring.car_body_acc_noise``, ``wheel_unloading_noise``,
+      ``derailment_coefficient_noise`` (0 gives the solver's exact values);
+    * exact, from the operator's own records: ``speed_level``, ``shim_reserve``,
+      ``since_grouting`` and the time left.
+
+    ``observation="dict"``: the same values under their names, each of shape
+    ``(n_sections,)``, plus ``time_left`` of shape ``(1,)``. The true state (settlement, rail
+    profile, exact indices) is only in ``info``.
 
     ## Rewards
     Per step, in units of ``costs.reward_unit_cny`` (1 M CNY by default), negative:
-    ``works`` (shimming per 10 m cell touched, grouting per 10 m cell lifted, at least one cell
-    per ordered work, plus the monthly survey of the line), ``delay`` (restriction zones: the
+    ``works`` (shimming per 10 m cell touched; grouting per 10 m cell lifted plus, at the
+    shimming price, each 10 m cell whose shims the readjustment changed; at least one cell per
+    ordered work; plus the monthly survey of the line), ``delay`` (restriction zones: the
     spec's running-time formula x trains x (passengers x value of time + train-hour cost)),
     ``comfort`` (every passenger passage through a section whose car-body acceleration exceeds
-    its limit) and ``safety`` (the incident penalty per section whose wheel unloading or Q/P
-    exceeds its limit, or where contact is lost). ``info["reward_parts"]`` holds the four parts,
-    which sum to the reward; ``info["costs_cny"]`` the same in CNY. The environment is
-    undiscounted.
+    its limit) and ``safety``. A section whose true wheel unloading or Q/P exceeds its limit at
+    its running speed, or where contact is lost, has an *incident*, priced as the operator's
+    response (:func:`tunnelgym.costs.incident_cost_cny`): the risk penalty
+    ``safety.incident_penalty_cny`` plus a closure of the section for inspection
+    (``safety.closure_hours`` at the bus bridge's cost per hour,
+    :func:`tunnelgym.costs.closure_cost_per_hour`); then (``safety.emergency_restriction``) an
+    emergency restriction holds the section at the lowest speed level, which the agent cannot
+    lift, until works (shimming or grouting) have been carried out there: it lifts from the
+    step after the works. ``info["cost"]`` is the number of incidents of the step (the safety
+    signal constrained-RL libraries read), ``info["incidents"]`` their sections.
+    ``info["reward_parts"]`` holds the four parts, which sum to the reward; ``info["costs_cny"]``
+    the same in CNY, ``info["safety_costs_cny"]`` the safety part's penalty, closure and
+    closed-line shares. The environment is undiscounted.
 
     ## Starting State
     Settlement zero along the line except what the first month brings; troughs, hotspots,
@@ -108,12 +143,16 @@ class TunnelMaintenanceEnv(gym.Env):
     All sections at line speed, full shim reserves, never grouted.
 
     ## Episode End
-    *Termination:* a safety incident when ``safety.terminate_on_incident`` (the line is closed).
-    *Truncation:* after ``horizon_months`` steps (also the ``max_episode_steps`` of the
-    registered ids: pass ``max_episode_steps`` to ``gymnasium.make`` with a longer horizon).
+    *Termination:* after ``horizon_months`` steps: the time left is observed, so the horizon is
+    part of the task (Gymnasium's rule; a learner must not bootstrap past it). With
+    ``safety.terminate_on_incident`` an incident terminates the episode at once and the months
+    left are charged as a closed line (:func:`tunnelgym.costs.closed_line_cost_per_step` each),
+    so that ending early is never cheaper than going on.
+    *Truncation:* only by a ``max_episode_steps`` given to ``gymnasium.make`` (the registered
+    ids set none).
 
     ## Arguments
-    ``gymnasium.make("tunnelgym/TunnelMaintenance-v0", n_sections=12, horizon_months=120,
+    ``gymnasium.make("tunnelgym/TunnelMaintenance-v1", n_sections=12, horizon_months=120,
     scenario="default", evaluator="fast", workers=1, observation="flat", render_mode=None,
     info_profiles=True)``
 
@@ -135,7 +174,12 @@ class TunnelMaintenanceEnv(gym.Env):
     them); the episode is the same to the bit.
 
     ## Version History
-    * v0: initial version.
+    * v1: incidents priced as the operator's response (penalty, closure, emergency restriction)
+      instead of ending the episode; works that keep the rail continuous and readjust the
+      fasteners after grouting; settlement calibrated to the cited lines; the horizon ends the
+      episode as terminated; measured (noisy) indices in the observation;
+      ``info["cost"]``, ``info["action_executed"]``.
+    * v0: initial version (retired).
     """  # noqa: E501 (rows of the markdown table above cannot wrap)
 
     metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 4}
@@ -202,6 +246,13 @@ class TunnelMaintenanceEnv(gym.Env):
         self._speed_div = max(1, self.n_levels - 1)
         self._limits = np.array([sc.safety.car_body_acc_limit_m_s2, sc.safety.wheel_unloading_limit,
                                  sc.safety.derailment_coefficient_limit])
+        mo, sf = sc.monitoring, sc.safety
+        #: relative noise of the measured car-body acceleration, unloading and Q/P
+        self._index_sigma = np.array([mo.car_body_acc_noise, mo.wheel_unloading_noise,
+                                      mo.derailment_coefficient_noise])
+        #: an incident's closure (CNY) and a month of the line closed for good (CNY)
+        self._closure_cny = sf.closure_hours * closure_cost_per_hour(sc.costs)
+        self._closed_line_cny = closed_line_cost_per_step(sc.costs)
         self._rail_op = None
         self._rail_args = None
         self._evaluator = None
@@ -306,6 +357,8 @@ class TunnelMaintenanceEnv(gym.Env):
         self.campaigns: list[GroutCampaign] = []
         self.grout_log: list[dict] = []
         self.speed_level = np.zeros(n, np.int64)
+        self.emergency = np.zeros(n, bool)       # sections held at the lowest level after an incident
+        self._n_held = 0                          # their number
         self.months_since_grouting = np.full(n, np.inf)
         self.grouted_since_shim = np.zeros(n, bool)
         self.works_count = np.zeros((n, 3), np.int64)
@@ -315,12 +368,17 @@ class TunnelMaintenanceEnv(gym.Env):
         self._update_profiles()
         self._indices = self._judge_sections()
         self._measure(first=True)
+        self._measured = np.empty((3, n))
+        idx = self._indices
+        _measure_indices(idx["car_body_acc"], idx["wheel_unloading"], idx["derailment_coefficient"],
+                         self._index_sigma, rng.standard_normal(3 * n), self._measured)
         self._state_ready = True
         self._mask = self._compute_mask()
         self._last_overridden: list[dict] = []
-        info = self._info({k: 0.0 for k in ("works", "delay", "comfort", "safety")},
-                          {k: 0.0 for k in ("works", "delay", "comfort", "safety")}, [], [], 0.0,
-                          self.levels_kmh[self.speed_level])
+        self._executed = np.zeros(2 * n, np.int64)
+        zero = dict.fromkeys(("works", "delay", "comfort", "safety"), 0.0)
+        info = self._info(zero, dict(zero), [], [], [], 0.0, self.levels_kmh[self.speed_level],
+                          self._executed.copy(), (0.0, 0.0, 0.0))
         return self._observation(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray | dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -344,49 +402,65 @@ class TunnelMaintenanceEnv(gym.Env):
             k = _override_kernel(works, mask_works, cap, self.measured_chord_m, sec, req, why)
             n_works = int(np.count_nonzero(works))
         overridden = _override_list(sec, req, why, k)
+        emergency, held = self.emergency, self._n_held
+        speed_overridden = self._hold_emergency(speed) if held else []
         self.speed_level = speed
         costs = {"works": 0.0, "delay": 0.0, "comfort": 0.0, "safety": 0.0}
         if n_works:
             costs["works"] += self._do_works(works)
+            if held:                     # works in a held section lift its restriction next step
+                emergency = emergency & (works == 0)
         costs["works"] += self._survey_cost_cny
         self._grow()
         self.month += 1
         self.months_since_grouting += 1.0
         self._update_profiles()
         self._indices = self._judge_sections()
-        # the levelling survey (:meth:`_measure`), delay, exceedances, the next mask and the
-        # observation's features: one kernel
-        normal = self.np_random.standard_normal(self._survey_index.size)
+        # the levelling survey (:meth:`_measure`), the measured indices, delay, exceedances, the
+        # emergency restrictions, the next mask and the observation's features: one kernel
+        normal = self.np_random.standard_normal(self._survey_index.size + 3 * n)
         depth, chord, growth = np.empty((3, n))
         obs, table = self._new_observation()
         mask = np.empty((n, L + 3), np.bool_)
         unsafe = np.empty(n, np.bool_)
         speed_kmh = np.empty(n)
+        measured = np.empty((3, n))
+        emergency = emergency.copy()
         idx, dl = self._indices, self._delay
-        n_comfort, delay_s, n_unsafe = _finish_step(
+        n_comfort, delay_s, n_unsafe, self._n_held = _finish_step(
             self.rail_m, normal, self._growth, self.measured_depth_m, depth, chord, growth,
             idx["car_body_acc"], idx["wheel_unloading"], idx["derailment_coefficient"],
-            idx["contact_loss"], speed, speed_kmh, self._shim_reserve(), self.grouted_since_shim,
-            self.months_since_grouting, unsafe, mask, table,
+            idx["contact_loss"], speed, speed_kmh, self._shim_reserve(), emergency,
+            self.months_since_grouting, unsafe, mask, table, measured,
             *(self.__dict__.get("_finish_consts") or self._finish_consts_of()))
         self._growth, self.measured_depth_m, self.measured_chord_m = growth, depth, chord
+        self._measured, self.emergency = measured, emergency
         costs["delay"] = delay_s * dl.per_second
         sf = sc.safety
         costs["comfort"] = comfort_cost_of_count(n_comfort, sc.costs)
         incidents = unsafe.nonzero()[0].tolist() if n_unsafe else []
-        costs["safety"] = len(incidents) * sf.incident_penalty_cny
+        closed = 0.0
+        penalty = n_unsafe * sf.incident_penalty_cny
+        closure = n_unsafe * self._closure_cny
+        if n_unsafe and sf.terminate_on_incident:      # the months left of a line closed for good
+            closed = max(0, self.horizon_months - self.month) * self._closed_line_cny
+        costs["safety"] = penalty + closure + closed
         unit = sc.costs.reward_unit_cny
         pw, pd = -costs["works"] / unit, -costs["delay"] / unit
         pc, ps = -costs["comfort"] / unit, -costs["safety"] / unit
         parts = {"works": pw, "delay": pd, "comfort": pc, "safety": ps}
         reward = float(0 + pw + pd + pc + ps)        # = sum(parts.values()), the same order
-        terminated = bool(incidents) and sf.terminate_on_incident
-        truncated = self.month >= self.horizon_months and not terminated
+        terminated = self.month >= self.horizon_months or (bool(n_unsafe) and sf.terminate_on_incident)
         self.last_works = works
+        executed = np.empty(2 * n, np.int64)
+        executed[0::2] = speed
+        executed[1::2] = works
+        self._executed = executed
         self._mask = mask.reshape(-1)
         self._last_overridden = overridden
-        info = self._info(parts, costs, overridden, incidents, delay_s, speed_kmh)
-        return self._finish_observation(obs, table), reward, terminated, truncated, info
+        info = self._info(parts, costs, overridden, speed_overridden, incidents, delay_s, speed_kmh,
+                          executed, (penalty, closure, closed))
+        return self._finish_observation(obs, table), reward, terminated, False, info
 
     def action_masks(self) -> np.ndarray:
         """Flat boolean mask, sb3-contrib MultiDiscrete layout: per section L speed entries then
@@ -447,7 +521,8 @@ class TunnelMaintenanceEnv(gym.Env):
         mo, w, dl = sc.monitoring, sc.works, self._delay
         self._finish_consts = (
             self._survey_index, mo.levelling_noise_m, self._pps, mo.growth_smoothing,
-            self._limits, self.levels_kmh, dl.table, dl.line_kmh, w.shim_min_reserve_m,
+            self._limits, self._index_sigma, sc.safety.emergency_restriction,
+            self.levels_kmh, dl.table, dl.line_kmh, w.shim_min_reserve_m,
             w.grout_min_interval_months, w.capacity_per_month, float(self._speed_div),
             w.shim_reserve_m, SINCE_GROUTING_SCALE_MONTHS, FEATURE_SCALE["depth"],
             FEATURE_SCALE["chord_offset"], FEATURE_SCALE["growth"], self._feature_low,
@@ -565,12 +640,23 @@ class TunnelMaintenanceEnv(gym.Env):
         sc = self.scenario.works
         n, L = self.n_sections, self.n_levels
         m = np.empty((n, L + 3), np.bool_)
-        # speeds and "none" always allowed; shimming while enough reserve is left (or after a
-        # grouting), grouting after the minimum interval; no works at capacity 0
-        _mask_kernel(self._shim_reserve(), sc.shim_min_reserve_m, self.grouted_since_shim,
+        # speeds (only the lowest under an emergency restriction) and "none" allowed; shimming
+        # while enough reserve is left, grouting after the minimum interval; no works at capacity 0
+        _mask_kernel(self._shim_reserve(), sc.shim_min_reserve_m, self.emergency,
                      self.months_since_grouting, sc.grout_min_interval_months,
                      sc.capacity_per_month, L, m)
         return m.reshape(-1)
+
+    def _hold_emergency(self, speed: np.ndarray) -> list[dict]:
+        """Sections under an emergency restriction asked to run faster than the lowest level:
+        set to it in ``speed`` (in place) and listed (``info["speed_overridden"]``)."""
+        low = self.n_levels - 1
+        held = (self.emergency & (speed < low)).nonzero()[0]
+        v = self.levels_kmh
+        out = [{"section": int(i), "requested_kmh": float(v[speed[i]]), "applied_kmh": float(v[low]),
+                "reason": "emergency restriction"} for i in held.tolist()]
+        speed[held] = low
+        return out
 
     def _check_action(self, action: np.ndarray) -> np.ndarray:
         n2 = 2 * self.n_sections
@@ -600,31 +686,40 @@ class TunnelMaintenanceEnv(gym.Env):
         return works, _override_list(sec, req, why, k)
 
     def _do_works(self, works: np.ndarray) -> float:
+        """Carry out the month's works (before its settlement growth); returns their cost (CNY).
+
+        The groutings first, in section order, each on the settlement the earlier ones left
+        (:func:`~tunnelgym.works.grout_apply`), then the fasteners readjusted over every
+        lifted stretch on the rail map of the lifted line (:meth:`_readjust_fasteners`), then
+        the shimmings, in section order, on that rail map and the shims the earlier works left
+        (:func:`~tunnelgym.works.shim_section`). ``settlement_m``, ``rail_settled_m`` and
+        ``rail_m`` are then those of the line after the works."""
         sc = self.scenario
+        w = sc.works
         rng = self.np_random
         cost = 0.0
-        reg = self.process.regional_m
+        p = self.process
+        reg = p.regional_m
         bounds = self.__dict__.get("_section_bounds") or self._section_bounds_of()
-        for i, kind in enumerate(works.tolist()):
-            if not kind:
-                continue
-            i0, i1, x0, x1 = bounds[i]
-            if kind == WORKS_SHIM:
-                new, cells = shim_section(self.rail_settled_m, reg, self.shim_m, i0, i1,
-                                          sc.works.shim_reserve_m, self._runout_points,
-                                          self._cell_points, sc.works.shim_min_change_m)
-                self.shim_m = new
-                self.grouted_since_shim[i] = False
-                cost += max(1, cells) * sc.costs.shim_per_cell_cny
-            else:
-                u, f, n_loss, r = draw_campaign(sc.works, rng)
+        kinds = works.tolist()
+        if WORKS_GROUT in kinds:
+            lifted = []
+            for i, kind in enumerate(kinds):
+                if kind != WORKS_GROUT:
+                    continue
+                i0, i1, x0, x1 = bounds[i]
+                u, f, n_loss, r = draw_campaign(w, rng)
                 # the uplift profile added to uplift_m, its monthly loss, the troughs centred in
                 # the section growing at r times their rate, the cells lifted inside it
-                t = self.process.troughs
-                lo, _lift, loss, top, cells = grout_apply(
+                t = p.troughs
+                lo, lift, loss, top, cells = grout_apply(
                     self.settlement_m, reg, self.uplift_m, i0, i1, u, self._taper_points,
-                    f / n_loss, self._cell_points, sc.works.shim_min_change_m, t.centre_m,
+                    f / n_loss, self._cell_points, w.shim_min_change_m, t.centre_m,
                     x0, x1, r, t.multiplier)
+                hi = lo + lift.size
+                # the next campaign lifts what this one left: S = (R + local) - U, as _profiles
+                self.settlement_m[lo:hi] = (reg[lo:hi] + p.local_m[lo:hi]) - self.uplift_m[lo:hi]
+                lifted.append((i0, lo, hi))
                 self.campaigns.append(GroutCampaign(lo, loss, n_loss))
                 self.grout_log.append({"month": self.month + 1, "section": i, "uplift_m": u,
                                        "lifted_m": top, "loss_fraction": f,
@@ -632,8 +727,45 @@ class TunnelMaintenanceEnv(gym.Env):
                 self.months_since_grouting[i] = 0.0
                 self.grouted_since_shim[i] = True
                 cost += max(1, cells) * sc.costs.grout_per_cell_cny
-            self.works_count[i, kind] += 1
+                self.works_count[i, WORKS_GROUT] += 1
+            cost += self._readjust_fasteners(lifted)
+        if WORKS_SHIM in kinds:
+            for i, kind in enumerate(kinds):
+                if kind != WORKS_SHIM:
+                    continue
+                i0, i1 = bounds[i][:2]
+                new, cells = shim_section(self.rail_settled_m, reg, self.shim_m, i0, i1,
+                                          w.shim_reserve_m, self._runout_points,
+                                          self._cell_points, w.shim_min_change_m)
+                self.shim_m = new
+                self.grouted_since_shim[i] = False
+                cost += max(1, cells) * sc.costs.shim_per_cell_cny
+                self.works_count[i, WORKS_SHIM] += 1
+        self.rail_m = self.rail_settled_m - self.shim_m
         return cost
+
+    def _readjust_fasteners(self, lifted: list[tuple[int, int, int]]) -> float:
+        """The fastener readjustment of the month's groutings: :attr:`rail_settled_m` brought
+        to the lifted settlement over each lifted stretch [lo, hi) (the section and its taper)
+        widened by the rail map's half-width, beyond which the map does not change
+        (:func:`~tunnelgym.works.rail_map_stretch`, the whole line's numbers), then the shims
+        taken out there where the rail would stand above the regional level
+        (:func:`~tunnelgym.works.readjust_section`). ``lifted``: (section's first index, lo,
+        hi) per campaign. Returns the cost (CNY): ``costs.shim_per_cell_cny`` per 10 m cell of
+        the sections' cell grid whose shims changed by more than ``works.shim_min_change_m``."""
+        sc = self.scenario
+        args = self.__dict__.get("_rail_args") or self._rail_kernel_args()
+        cp, n, reach = self._cell_points, self.shim_m.size, args[3]
+        stretches = [(i0, max(0, lo - reach), min(n, hi + reach)) for i0, lo, hi in lifted]
+        for _i0, a, b in stretches:
+            rail_map_stretch(self.settlement_m, args, a, b, self.rail_settled_m)
+        cells = 0
+        for i0, a, b in stretches:
+            self.shim_m, c = readjust_section(self.rail_settled_m, self.process.regional_m,
+                                              self.shim_m, a, b, a - (a - i0) % cp, cp,
+                                              sc.works.shim_min_change_m)
+            cells += c
+        return cells * sc.costs.shim_per_cell_cny
 
     def _section_bounds_of(self) -> list[tuple[int, int, float, float]]:
         """(i0, i1, x_m[i0], x_m[i1]) of each section's grid points [i0, i1), kept."""
@@ -667,18 +799,19 @@ class TunnelMaintenanceEnv(gym.Env):
     def _feature_table(self, out: np.ndarray) -> None:
         """The observation's (n_sections, 9) features (:data:`FEATURES`), scaled and clipped, into
         ``out`` (float32): :meth:`_features` in one kernel, the same numbers."""
-        idx = self._indices
+        m = self._measured
         H = self.scenario.works.shim_reserve_m
         _feature_kernel(self.measured_depth_m, self.measured_chord_m, self._growth,
                         self.speed_level, float(self._speed_div), self._shim_reserve(), H,
                         self.months_since_grouting, SINCE_GROUTING_SCALE_MONTHS,
-                        idx["car_body_acc"], idx["wheel_unloading"], idx["derailment_coefficient"],
+                        m[0], m[1], m[2],
                         self._limits, FEATURE_SCALE["depth"], FEATURE_SCALE["chord_offset"],
                         FEATURE_SCALE["growth"], self._feature_low, self._feature_high, out)
 
     def _features(self) -> dict[str, np.ndarray]:
+        """The features by name, unclipped (:meth:`_feature_table` is the same in one kernel)."""
         sc = self.scenario
-        idx = self._indices
+        m = self._measured
         sf = sc.safety
         since = (np.minimum(self.months_since_grouting, SINCE_GROUTING_SCALE_MONTHS)
                  / SINCE_GROUTING_SCALE_MONTHS)
@@ -691,9 +824,9 @@ class TunnelMaintenanceEnv(gym.Env):
             "speed_level": self.speed_level / max(1, self.n_levels - 1),
             "shim_reserve": reserve,
             "since_grouting": since,
-            "car_body_acc": idx["car_body_acc"] / sf.car_body_acc_limit_m_s2,
-            "wheel_unloading": idx["wheel_unloading"] / sf.wheel_unloading_limit,
-            "derailment_coefficient": idx["derailment_coefficient"] / sf.derailment_coefficient_limit,
+            "car_body_acc": m[0] / sf.car_body_acc_limit_m_s2,
+            "wheel_unloading": m[1] / sf.wheel_unloading_limit,
+            "derailment_coefficient": m[2] / sf.derailment_coefficient_limit,
         }
 
     def _observation(self):
@@ -721,20 +854,27 @@ class TunnelMaintenanceEnv(gym.Env):
         return obs
 
     def _info(self, reward_parts: dict[str, float], costs: dict[str, float],
-              overridden: list[dict], incidents: list[int], delay_s: float,
-              speed_kmh: np.ndarray) -> dict[str, Any]:
-        """The step's ``info``. ``reward_parts``, ``costs``, ``incidents`` and ``speed_kmh``
-        (the speed limits, km/h) are new objects of the caller's, kept as they are; the rest
-        is copied from the environment's state."""
+              overridden: list[dict], speed_overridden: list[dict], incidents: list[int],
+              delay_s: float, speed_kmh: np.ndarray, executed: np.ndarray,
+              safety_parts: tuple[float, float, float]) -> dict[str, Any]:
+        """The step's ``info``. ``reward_parts``, ``costs``, ``incidents``, ``speed_kmh``
+        (the speed limits, km/h) and ``executed`` are new objects of the caller's, kept as they
+        are; the rest is copied from the environment's state. ``safety_parts``: the safety
+        cost's (penalty, closure, closed line) in CNY."""
         idx = self._indices
         if self.lean_info:
             return {"month": self.month, "indices": idx, "incidents": incidents,
                     "speed_kmh": speed_kmh, "works": self.last_works}
+        m = self._measured
         info = {
             "month": self.month,
+            "cost": float(len(incidents)),
             "indices": {k: v.copy() for k, v in idx.items()},
+            "measured_indices": {"car_body_acc": m[0].copy(), "wheel_unloading": m[1].copy(),
+                                 "derailment_coefficient": m[2].copy()},
             "reward_parts": reward_parts,
             "costs_cny": costs,
+            "safety_costs_cny": dict(zip(("penalty", "closure", "closed_line"), safety_parts)),
         }
         if self.info_profiles:
             shape = (self.n_sections, self.section_points)
@@ -743,9 +883,12 @@ class TunnelMaintenanceEnv(gym.Env):
             info["rail_profile"] = self.rail_m[own].reshape(shape).copy()
         info["speed_kmh"] = speed_kmh
         info["works"] = np.asarray(self.last_works).copy()
+        info["action_executed"] = executed
         info["action_mask"] = self._mask.copy()
         info["overridden"] = list(overridden)
+        info["speed_overridden"] = list(speed_overridden)
         info["incidents"] = incidents
+        info["emergency"] = self.emergency.copy()
         info["delay_s_per_train"] = float(delay_s)
         info["shim_reserve_m"] = self._shim_reserve().copy()
         info["events"] = list(self.process.events)
@@ -778,15 +921,20 @@ def _split_action(a: np.ndarray, nvec: np.ndarray, speed: np.ndarray, works: np.
 
 
 @jit
-def _mask_kernel(reserve: np.ndarray, min_reserve: float, grouted_since_shim: np.ndarray,
+def _mask_kernel(reserve: np.ndarray, min_reserve: float, emergency: np.ndarray,
                  months_since: np.ndarray, min_interval: int,
                  capacity: int, n_levels: int, out: np.ndarray):
-    """The action mask (n, L + 3) of :meth:`TunnelMaintenanceEnv._compute_mask`."""
+    """The action mask (n, L + 3) of :meth:`TunnelMaintenanceEnv._compute_mask`: every speed
+    level (only the lowest, L - 1, where ``emergency``), "none", shimming while
+    reserve >= min_reserve, grouting from min_interval months after the last campaign; no works
+    at capacity 0."""
     for s in range(out.shape[0]):
         for j in range(n_levels + 1):
             out[s, j] = True
-        out[s, n_levels + 1] = capacity != 0 and (reserve[s] >= min_reserve
-                                                  or grouted_since_shim[s])
+        if emergency[s]:
+            for j in range(n_levels - 1):
+                out[s, j] = False
+        out[s, n_levels + 1] = capacity != 0 and reserve[s] >= min_reserve
         out[s, n_levels + 2] = capacity != 0 and months_since[s] >= min_interval
 
 
@@ -962,40 +1110,64 @@ def _begin_step(a: np.ndarray, nvec: np.ndarray, mask: np.ndarray, capacity: int
 
 
 @jit
+def _measure_indices(acc: np.ndarray, unload: np.ndarray, qp: np.ndarray, sigma: np.ndarray,
+                     z: np.ndarray, out: np.ndarray):
+    """The indices as measured: out[k, i] = max(0, x_k[i] (1 + sigma[k] z[k n + i])) for
+    x = (car-body acceleration, wheel unloading, Q/P), n sections (sigma 0: exact)."""
+    n = acc.shape[0]
+    for i in range(n):
+        out[0, i] = max(0.0, acc[i] * (1.0 + sigma[0] * z[i]))
+        out[1, i] = max(0.0, unload[i] * (1.0 + sigma[1] * z[n + i]))
+        out[2, i] = max(0.0, qp[i] * (1.0 + sigma[2] * z[2 * n + i]))
+
+
+@jit
 def _finish_step(rail: np.ndarray, normal: np.ndarray, growth_old: np.ndarray,
                  depth_old: np.ndarray, depth: np.ndarray, chord: np.ndarray, growth: np.ndarray,
                  acc: np.ndarray, unload: np.ndarray, qp: np.ndarray, contact: np.ndarray,
                  level: np.ndarray, speed: np.ndarray, reserve: np.ndarray,
-                 grouted_since_shim: np.ndarray, months_since: np.ndarray, unsafe: np.ndarray,
-                 mask: np.ndarray, table: np.ndarray, survey_index: np.ndarray, sigma: float,
-                 pps: int, smoothing: float, limits: np.ndarray, levels_kmh: np.ndarray,
+                 emergency: np.ndarray, months_since: np.ndarray, unsafe: np.ndarray,
+                 mask: np.ndarray, table: np.ndarray, measured: np.ndarray,
+                 survey_index: np.ndarray, sigma: float,
+                 pps: int, smoothing: float, limits: np.ndarray, index_sigma: np.ndarray,
+                 emergency_on: bool, levels_kmh: np.ndarray,
                  delay_table: np.ndarray, line_kmh: float, min_reserve: float, min_interval: int,
                  capacity: int, level_div: float, reserve_full: float, since_scale: float,
                  s_depth: float, s_chord: float, s_growth: float, low: np.ndarray,
                  high: np.ndarray):
     """The end of a step in one kernel: the levelling survey into depth, chord and growth
-    (:func:`_survey`, not the first), unsafe flags and the number of comfort exceedances
-    (:func:`_exceedances`), speed[i] = levels_kmh[level[i]] (km/h) and the delay per train
+    (:func:`_survey`, not the first; ``normal[:m]``, m survey points), the measured indices
+    (:func:`_measure_indices`, ``normal[m:]``), unsafe flags and the number of comfort
+    exceedances (:func:`_exceedances`, on the true indices), emergency[i] |= unsafe[i] (if
+    ``emergency_on``), speed[i] = levels_kmh[level[i]] (km/h) and the delay per train
     (:class:`tunnelgym.costs.DelayTable`), the next action mask (:func:`_mask_kernel`) and
-    the features (:func:`_feature_kernel`) of the new survey. Returns (comfort exceedances,
-    delay s, unsafe sections). The arguments from ``survey_index`` on are the scenario's
-    constants (:meth:`TunnelMaintenanceEnv._finish_consts_of`)."""
+    the features (:func:`_feature_kernel`) of the new survey and measured indices. Returns
+    (comfort exceedances, delay s, unsafe sections, sections under an emergency restriction).
+    The arguments from ``survey_index`` on
+    are the scenario's constants (:meth:`TunnelMaintenanceEnv._finish_consts_of`)."""
     _survey(rail, survey_index, sigma, normal, pps, depth, chord, False, smoothing, growth_old,
             depth_old, growth)
+    _measure_indices(acc, unload, qp, index_sigma, normal[survey_index.shape[0]:], measured)
     n_comfort = _exceedances(acc, unload, qp, contact, limits, unsafe)
+    n_held = 0
+    for i in range(unsafe.shape[0]):
+        if emergency_on and unsafe[i]:
+            emergency[i] = True
+        if emergency[i]:
+            n_held += 1
     for i in range(level.shape[0]):
         speed[i] = levels_kmh[level[i]]
     dt = _zone_delay_sum(speed, level, delay_table, line_kmh)
-    _mask_kernel(reserve, min_reserve, grouted_since_shim, months_since, min_interval, capacity,
+    _mask_kernel(reserve, min_reserve, emergency, months_since, min_interval, capacity,
                  levels_kmh.shape[0], mask)
     _feature_kernel(depth, chord, growth, level, level_div, reserve, reserve_full, months_since,
-                    since_scale, acc, unload, qp, limits, s_depth, s_chord, s_growth, low, high,
-                    table)
+                    since_scale, measured[0], measured[1], measured[2], limits, s_depth, s_chord,
+                    s_growth, low, high, table)
     n_unsafe = 0
     for i in range(unsafe.shape[0]):
         if unsafe[i]:
             n_unsafe += 1
-    return n_comfort, dt, n_unsafe
+    return n_comfort, dt, n_unsafe, n_held
 
 
 def _check_int(name: str, value: Any, low: int, high: int) -> int:

@@ -88,6 +88,8 @@ def render_ansi(env: Any) -> str:
             flags.append("SAFETY")
         if idx["contact_loss"][i]:
             flags.append("CONTACT-LOSS")
+        if env.emergency[i]:
+            flags.append("EMERGENCY-RESTRICTION")
         rows.append(
             f"{i:>3} {env.levels_kmh[env.speed_level[i]]:>5.0f} {names[int(env.last_works[i])]:>6} "
             f"{1000 * env.measured_depth_m[i]:>8.1f} {1000 * env.measured_chord_m[i]:>8.1f} "

@@ -109,12 +109,16 @@ class FeedbackSpec:
 
 @dataclass(frozen=True)
 class MonitoringSpec:
-    """Monthly levelling: points every point_spacing_m with Gaussian noise; the irregularity level."""
+    """Monthly levelling (points every point_spacing_m with Gaussian noise), the irregularity level,
+    and the relative noise of the measured indices: measured = max(0, true (1 + sigma z)), z ~ N(0, 1)."""
 
     levelling_noise_m: float = _f(0.0, 0.01)
     point_spacing_m: float = _f(0.5, 50.0)
     growth_smoothing: float = _f(0.0, 1.0, low_open=True)
     irregularity: str = _f(kind=str, choices=("german-low", "german-high", "none"))
+    car_body_acc_noise: float = _f(0.0, 1.0)
+    wheel_unloading_noise: float = _f(0.0, 1.0)
+    derailment_coefficient_noise: float = _f(0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -164,17 +168,25 @@ class CostSpec:
     deceleration_m_s2: float = _f(0.01, 5.0)
     days_per_step: float = _f(1.0, 366.0)
     comfort_cost_per_passage_cny: float = _f(0.0, 1e4)
+    operating_hours_per_day: float = _f(1.0, 24.0)
+    bus_bridge_detour_h: float = _f(0.0, 24.0)
+    bus_bridge_cny_per_h: float = _f(0.0, 1e9)
     reward_unit_cny: float = _f(1e-6, 1e12, low_open=True)
 
 
 @dataclass(frozen=True)
 class SafetySpec:
-    """Limits of the indices (spec section 4) and what a safety incident does."""
+    """Limits of the indices and what a safety incident costs: the risk penalty, a closure of
+    the section for ``closure_hours`` (priced by :func:`tunnelgym.costs.closure_cost_per_hour`),
+    then, with ``emergency_restriction``, the lowest speed level until works are done there.
+    ``terminate_on_incident`` ends the episode instead and charges the months left as a closed line."""
 
     car_body_acc_limit_m_s2: float = _f(0.0, 100.0, low_open=True)
     wheel_unloading_limit: float = _f(0.0, 1.0, low_open=True)
     derailment_coefficient_limit: float = _f(0.0, 10.0, low_open=True)
     incident_penalty_cny: float = _f(0.0, 1e12)
+    closure_hours: float = _f(0.0, 1000.0)
+    emergency_restriction: bool = _f(kind=bool)
     terminate_on_incident: bool = _f(kind=bool)
 
 

@@ -8,10 +8,13 @@ S(x, t) = R(x, t) + sum_k D_k(t) phi_k(x) - U(x, t), with
   eta(t) = (1 / cv^2) g(t) / g(10 yr), g(t) = (t + t0)^b - t0^b, and scale theta_k = mu_k cv^2,
   so E[D_k(10 yr)] = mu_k and CV[D_k(10 yr)] = cv. Monthly increments are
   dD_k = m_k Gamma(eta(t + dt) - eta(t), theta_k), m_k the trough's rate multiplier
-  (hotspot factor through mu_k, grouting's resumed-rate factor, events, feedback);
-  mu_k = mean_depth_10y exp(sigma Z - sigma^2 / 2) (lognormal, mean kept), x hotspot factor;
+  (grouting's resumed-rate factor, events, feedback). A regular trough's 10-year mean is
+  mu_k = mu_r exp(sigma Z - sigma^2 / 2) (lognormal, mean mu_r kept), a hotspot's
+  mu_k = F_k mu_r (F_k ~ U[factor_min, factor_max]: the factor is the hotspots' spread), and
+  ``troughs.mean_depth_10y_m`` is the mean over all the troughs a line starts with, hotspots
+  included: mu_r = mean (n_r + n_h) / (n_r + n_h E[F]) (:func:`regular_mean_depth_10y_m`);
 * events: Poisson, rate per km per year; each opens a new trough of lognormal depth (then
-  growing like any trough) or deepens the nearest trough by that depth and multiplies its
+  growing like a regular trough) or deepens the nearest trough by that depth and multiplies its
   rate by ``speedup_factor``;
 * grouting uplift U (kept by :mod:`tunnelgym.works`).
 
@@ -143,6 +146,20 @@ def trough_shape(x_m: np.ndarray, centre_m: float | np.ndarray, wavelength_m: fl
     return np.where(np.abs(u) < 3.0 * sigma, np.exp(-0.5 * (u / sigma) ** 2), 0.0)
 
 
+def regular_mean_depth_10y_m(scenario: Scenario) -> float:
+    """mu_r (m), the regular troughs' mean 10-year depth. ``troughs.mean_depth_10y_m`` is the mean
+    over all the troughs a line starts with, hotspots included (a hotspot's mean is F mu_r), so
+
+        mu_r = mean_depth_10y (n_r + n_h) / (n_r + n_h E[F]),
+
+    n_r = troughs.per_km and n_h = 1000 / hotspots.spacing_m the expected counts per km and
+    E[F] = (factor_min + factor_max) / 2 the mean of the uniform hotspot factor."""
+    tr, hs = scenario.troughs, scenario.hotspots
+    n_h = 1000.0 / hs.spacing_m
+    f = 0.5 * (hs.factor_min + hs.factor_max)
+    return tr.mean_depth_10y_m * (tr.per_km + n_h) / (tr.per_km + n_h * f)
+
+
 def power_law(t_years: np.ndarray | float, b: float, t0_years: float) -> np.ndarray:
     """g(t) = (t + t0)^b - t0^b."""
     return np.power(np.asarray(t_years, float) + t0_years, b) - t0_years ** b
@@ -196,7 +213,9 @@ class SettlementProcess:
         n_hot = int(rng.poisson(self.line_length_m / hs.spacing_m))
         centre = rng.uniform(0.0, self.line_length_m, n_reg + n_hot)
         wave = rng.uniform(tr.wavelength_min_m, tr.wavelength_max_m, n_reg + n_hot)
-        mu = self._draw_mu(n_reg + n_hot)
+        # regular troughs: mu_r x lognormal; hotspots: mu_r x factor (no lognormal on top)
+        mu = np.full(n_reg + n_hot, self.regular_mean_10y_m)
+        mu[:n_reg] = self._draw_mu(n_reg)
         factor = np.ones(n_reg + n_hot)
         factor[n_reg:] = rng.uniform(hs.factor_min, hs.factor_max, n_hot)
         hot = np.zeros(n_reg + n_hot, bool)
@@ -207,10 +226,16 @@ class SettlementProcess:
         self._g10 = float(power_law(10.0, tr.exponent_b, tr.age_t0_years))
 
     # ------------------------------------------------------------------ troughs
+    @property
+    def regular_mean_10y_m(self) -> float:
+        """mu_r (m), the regular troughs' mean 10-year depth (:func:`regular_mean_depth_10y_m`)."""
+        return regular_mean_depth_10y_m(self.sc)
+
     def _draw_mu(self, n: int) -> np.ndarray:
+        """mu_r exp(sigma Z - sigma^2 / 2), Z ~ N(0, 1): the 10-year means of n regular troughs."""
         tr = self.sc.troughs
         s = tr.depth_log_sigma
-        return tr.mean_depth_10y_m * np.exp(s * self.rng.standard_normal(n) - 0.5 * s * s)
+        return self.regular_mean_10y_m * np.exp(s * self.rng.standard_normal(n) - 0.5 * s * s)
 
     def _shape(self, centre: float, wave: float) -> tuple[int, np.ndarray]:
         """(first grid index, unit shape) of one trough on the grid."""

@@ -1,21 +1,50 @@
 """Maintenance works on the line's arrays: fastener shimming and grouting (spec section 3).
 
-Both act on the *true* state (a precise survey is part of every possession); both are confined
-to the section's grid points [i0, i1) plus a run-out beyond its ends, so that no work leaves a
-step in the rail.
+Both act on the *true* state (a precise survey is part of every possession) and are confined to
+the section's grid points [i0, i1) plus a run-out or taper beyond its ends. Positive is downward:
+S = R + local - U the tunnel settlement net of the grouting uplift U, R the regional level,
+r = M S the rail-on-fasteners map of S (:mod:`solver.rail_operator`), h the shims, r - h the
+rail. The rail's local dip d = r - R is what shims fill: the target is t = clip(d, 0, H), H the
+fastener's adjustment reserve (``shim_reserve_m``).
 
-Shimming (fastener height adjustment) sets the shims inside the section to
-h(x) = clip(d(x), 0, H), d = rail deformation - regional level (the local dip of the rail),
-H the fastener's adjustment reserve; beyond the section the correction runs out linearly over
-``shim_runout_m`` (h = max(h_old, h_edge (1 - |x - edge| / runout))). Shims are never thicker
-than H, so the reserve is never exceeded; the section's remaining reserve is H - max h.
+Shimming section [i0, i1), on the rail map of the month's post-grouting settlement:
+
+    h = t                                          on [i0, i1)
+    h = max(h_old, min(e r_k, t)),  r_k = 1 - k / (R + 1)   k = 1..R samples beyond an end
+    h = h_old                                      elsewhere
+
+(R = ``shim_runout_m`` / dx, e = t at the section's end sample). The run-out starts from the
+section's edge value, never stands above the local dip (min with t) and never removes the shims
+that lie beyond the section (max with h_old): it blends into them.
 
 Grouting lifts the tunnel: a campaign uplift u ~ N(mean, sd) clipped to [min, max], applied in
-proportion to the local settlement dev(x) = S - U - R >= 0 (so the deepest point rises by
+proportion to the local settlement dev(x) = S - R >= 0 (so the deepest point rises by
 min(u, max dev) and no point rises above the regional level: no over-lift), faded out with a
-half-cosine over ``grout_taper_m`` beyond the section. A fraction f ~ U(loss_min, loss_max) of
-it is lost, evenly over n ~ U{months_min..months_max} months; the troughs centred in the
-section then grow at r ~ U(rate_min, rate_max) times their earlier rate.
+half-cosine over ``grout_taper_m`` beyond the section ([lo, hi) = the section and its taper). A
+fraction f ~ U(loss_min, loss_max) of it is lost, evenly over n ~ U{months_min..months_max}
+months; the troughs centred in the section then grow at r ~ U(rate_min, rate_max) times their
+earlier rate. In the same possession the fasteners are readjusted on the rail map d' of the
+lifted line: shims come out where the lifted rail would stand above the regional level,
+
+    h = min(h_old, max(d', 0))    on [lo - L, hi + L)  (L: the rail map's half-width)
+
+priced as shimming per 10 m cell changed. Beyond that stretch d' = d (the map reaches L
+samples), so :func:`rail_map_stretch` recomputes the map there only. A month's works run in
+this order: the groutings (each on the settlement the earlier ones left), the readjustments,
+then the shimmings on the lifted rail map.
+
+Invariants (tests/test_works_properties.py). (a) 0 <= h <= H: t, e in [0, H], r_k <= 1.
+(b) Continuity: the step of a max or min of two sequences is at most the larger of their steps,
+so at every grid step |h[i+1] - h[i]| <= max(|step of h_old|, H / (R + 1), |step of t|) + eps:
+the run-out falls by e / (R + 1) per sample, and at a section's end t[i0] is the edge value
+itself whenever h_old <= t there (eps: how far h_old stands above t). (c) Right after a work,
+h <= max(d, 0) on every sample it set. Between works S - R only grows (troughs deepen, lost
+uplift comes back) and d = M(S - R) follows it through the map, whose kernels have small
+negative lobes (-1.2 % of the peak tap at +-3 m): d falls (the rail rises) only through them,
+by at most lambda = 0.080 of the growth (the sum of the negative taps), 1.4 % of a 10 m cosine
+trough's growth beside it, 0.4 % of a 20 m one's. So eps <= the rail's own rise since the shim
+was set: the shims never lift the rail above the regional level by more than the settlement
+lifts a level rail beside a growing trough (worst measured 0.30 mm in 30 ten-year episodes).
 """
 
 from __future__ import annotations
@@ -27,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.config import jit
+from solver.rail_operator import _polyphase_apply
 
 from .scenario import WorksSpec
 
@@ -41,22 +71,48 @@ class GroutCampaign:
 
 
 def shim_profile(deviation_m: np.ndarray, old_shim_m: np.ndarray, i0: int, i1: int,
-                 reserve_m: float, runout_points: int, *, section_only: bool = False) -> np.ndarray:
-    """New shim profile of the whole line after shimming section [i0, i1) (see module doc).
+                 reserve_m: float, runout_points: int) -> np.ndarray:
+    """New shim profile of the whole line after shimming section [i0, i1) (see module doc):
+    t = clip(deviation, 0, H) inside, max(h_old, min(e r_k, t)) over the run-outs.
 
-    Only deviation_m[i0:i1] is read; ``section_only=True``: deviation_m is that slice."""
-    new = old_shim_m.copy()
-    inside = np.clip(deviation_m if section_only else deviation_m[i0:i1], 0.0, reserve_m)
-    new[i0:i1] = inside
-    if runout_points > 0:
-        ramp = 1.0 - np.arange(1, runout_points + 1) / (runout_points + 1.0)
-        lo = max(0, i0 - runout_points)
-        left = inside[0] * ramp[: i0 - lo][::-1]
-        new[lo:i0] = np.maximum(new[lo:i0], left)
-        hi = min(new.size, i1 + runout_points)
-        right = inside[-1] * ramp[: hi - i1]
-        new[i1:hi] = np.maximum(new[i1:hi], right)
+    deviation_m: d = rail map - regional level on the whole line (read over the section and
+    its run-outs); old_shim_m: the shims before (not changed)."""
+    dev = np.ascontiguousarray(deviation_m, dtype=float)
+    _check_range("i0", i0, "i1", i1, dev.size)
+    if not reserve_m >= 0.0:
+        raise ValueError(f"reserve_m={reserve_m!r} is out of range: must be >= 0 (m)")
+    if int(runout_points) != runout_points or runout_points < 0:
+        raise ValueError(f"runout_points={runout_points!r} is invalid: must be an integer >= 0 (samples)")
+    new = _checked_shims(old_shim_m, dev)
+    _shim_kernel(dev, np.zeros(dev.size), new.copy(), new, i0, i1, reserve_m,
+                 shim_ramp(int(runout_points)), 1, 0.0)
     return new
+
+
+def readjust_profile(deviation_m: np.ndarray, old_shim_m: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """New shim profile of the whole line after readjusting the fasteners of [lo, hi) to the
+    rail map of a lifted line: h = min(h_old, max(deviation, 0)) there (see module doc)."""
+    dev = np.ascontiguousarray(deviation_m, dtype=float)
+    _check_range("lo", lo, "hi", hi, dev.size)
+    new = _checked_shims(old_shim_m, dev)
+    _readjust_kernel(dev, np.zeros(dev.size), new.copy(), new, lo, hi, lo, 1, 0.0)
+    return new
+
+
+def _checked_shims(old_shim_m: np.ndarray, deviation_m: np.ndarray) -> np.ndarray:
+    """A float copy of the shims, checked to lie on the deviation's grid."""
+    new = np.array(old_shim_m, dtype=float)
+    if new.shape != deviation_m.shape or new.ndim != 1:
+        raise ValueError(f"old_shim_m has shape {new.shape}: must be the deviation's "
+                         f"{deviation_m.shape}, one value per sample of the line")
+    return new
+
+
+def _check_range(lo_name: str, lo: int, hi_name: str, hi: int, n: int) -> None:
+    """Raise unless 0 <= lo < hi <= n (grid indices of a stretch of the line's n samples)."""
+    if not 0 <= lo < hi <= n:
+        raise ValueError(f"{lo_name}={lo}, {hi_name}={hi} is out of range: must be "
+                         f"0 <= {lo_name} < {hi_name} <= {n} (the line's samples)")
 
 
 def grout_lift(local_m: np.ndarray, i0: int, i1: int, uplift_m: float, taper_points: int) -> tuple[int, np.ndarray]:
@@ -109,13 +165,14 @@ def draw_campaign_reference(spec: WorksSpec, rng: np.random.Generator
 
 
 # ---------------------------------------------------------------------- the environment's loop
-# The same arithmetic as shim_profile / grout_lift / costs.cells_touched above, in kernels and
-# with the ramps and tapers computed once: the environment calls these every step.
+# Kernels over the line's arrays, with the ramps and tapers computed once: the environment
+# calls these every step (grout_lift above and tests/reference/works.py state them in numpy;
+# the tests compare, to the bit).
 
 
 @functools.lru_cache(maxsize=16)
 def shim_ramp(runout_points: int) -> np.ndarray:
-    """The run-out factors 1 - k / (runout + 1), k = 1..runout, of :func:`shim_profile`."""
+    """The run-out factors r_k = 1 - k / (runout + 1), k = 1..runout (see module doc)."""
     r = 1.0 - np.arange(1, runout_points + 1) / (runout_points + 1.0)
     r.setflags(write=False)
     return r
@@ -152,36 +209,72 @@ def _cells(change: np.ndarray, cell_points: int, threshold: float):
 
 
 @jit
-def _shim_kernel(dev: np.ndarray, old: np.ndarray, new: np.ndarray, i0: int, i1: int,
-                 reserve: float, ramp: np.ndarray, cell_points: int, threshold: float):
-    """new (a copy of old) after shimming [i0, i1) as :func:`shim_profile`; returns the cells
-    touched inside the section (of new - old)."""
-    for j in range(i1 - i0):
-        x = dev[j]
-        if x < 0.0:
-            x = 0.0
-        if x > reserve:
-            x = reserve
-        new[i0 + j] = x
+def _target(rail_settled: np.ndarray, regional: np.ndarray, i: int, reserve: float):
+    """t = clip(rail_settled[i] - regional[i], 0, reserve): the shim that levels sample i."""
+    x = rail_settled[i] - regional[i]
+    if x < 0.0:
+        x = 0.0
+    if x > reserve:
+        x = reserve
+    return x
+
+
+@jit
+def _cells_between(old: np.ndarray, new: np.ndarray, lo: int, hi: int, c0: int, cell_points: int,
+                   threshold: float):
+    """Cells [c, c + cell_points), c = c0, c0 + cell_points, ... (c0 <= lo), that hold a sample
+    of [lo, hi) with |new - old| > threshold (:func:`tunnelgym.costs.cells_touched` on a cell
+    grid that starts at c0)."""
+    count = 0
+    for c in range(c0, hi, cell_points):
+        for j in range(max(c, lo), min(c + cell_points, hi)):
+            if abs(new[j] - old[j]) > threshold:
+                count += 1
+                break
+    return count
+
+
+@jit
+def _shim_kernel(rail_settled: np.ndarray, regional: np.ndarray, old: np.ndarray, new: np.ndarray,
+                 i0: int, i1: int, reserve: float, ramp: np.ndarray, cell_points: int,
+                 threshold: float):
+    """new (a copy of old) after shimming [i0, i1) (module doc): t = clip(rail_settled -
+    regional, 0, reserve) inside, max(old, min(e ramp[k - 1], t)) at k = 1..len(ramp) samples
+    beyond each end, e = t at that end. Returns the cells touched inside the section (of
+    new - old, cells of ``cell_points`` from i0)."""
+    n = new.shape[0]
+    for i in range(i0, i1):
+        new[i] = _target(rail_settled, regional, i, reserve)
     R = ramp.shape[0]
-    if R > 0:
-        lo = max(0, i0 - R)
-        m = i0 - lo
-        e = new[i0]
-        for k in range(m):
-            v = e * ramp[m - 1 - k]
-            if v > new[lo + k]:
-                new[lo + k] = v
-        hi = min(new.shape[0], i1 + R)
-        e = new[i1 - 1]
-        for k in range(hi - i1):
-            v = e * ramp[k]
-            if v > new[i1 + k]:
-                new[i1 + k] = v
-    change = np.empty(i1 - i0)
-    for j in range(i1 - i0):
-        change[j] = new[i0 + j] - old[i0 + j]
-    return _cells(change, cell_points, threshold)
+    e = new[i0]
+    for k in range(1, min(R, i0) + 1):
+        i = i0 - k
+        v = min(e * ramp[k - 1], _target(rail_settled, regional, i, reserve))
+        if v > old[i]:
+            new[i] = v
+    e = new[i1 - 1]
+    for k in range(1, min(R, n - i1) + 1):
+        i = i1 - 1 + k
+        v = min(e * ramp[k - 1], _target(rail_settled, regional, i, reserve))
+        if v > old[i]:
+            new[i] = v
+    return _cells_between(old, new, i0, i1, i0, cell_points, threshold)
+
+
+@jit
+def _readjust_kernel(rail_settled: np.ndarray, regional: np.ndarray, old: np.ndarray,
+                     new: np.ndarray, lo: int, hi: int, c0: int, cell_points: int,
+                     threshold: float):
+    """new (a copy of old) after readjusting the fasteners of [lo, hi) (module doc):
+    new = min(old, max(rail_settled - regional, 0)) there. Returns the cells changed
+    (:func:`_cells_between`, cells of ``cell_points`` from c0 <= lo)."""
+    for i in range(lo, hi):
+        d = rail_settled[i] - regional[i]
+        if d < 0.0:
+            d = 0.0
+        if d < old[i]:
+            new[i] = d
+    return _cells_between(old, new, lo, hi, c0, cell_points, threshold)
 
 
 @jit
@@ -258,16 +351,67 @@ def grout_apply(settlement_m: np.ndarray, regional_m: np.ndarray, uplift_m: np.n
     return lo, lift, loss, float(top), int(cells)
 
 
+@jit
+def _rail_map_stretch(z: np.ndarray, kg: np.ndarray, period: int, set_step: int, half: int,
+                      a: int, b: int, out: np.ndarray):
+    """out[a:b] = the rail map of the line's settlement z at samples [a, b): the sums of
+    :func:`solver.rail_operator._polyphase_apply` on the whole line, in the same order (so the
+    same numbers), taken over z[s0:e0] only. Output i sums the groups of four inputs that start
+    at j in [i + half - tg + 1, i + half] (tg = kg.shape[2] taps per group), so s0 is the
+    multiple of lcm(4, period) (the groups and their phases as on the whole line) at or below
+    a + half - tg + 1 and e0 = b + half + 3, both within the grid. Returns the kernel's flag
+    (-1, or 0: a non-finite value in z[s0:e0])."""
+    n = z.shape[0]
+    tg = kg.shape[2]
+    q = period * 4 // math.gcd(period, 4)
+    s0 = max(0, a + half - tg + 1) // q * q
+    e0 = min(n, b + half + 3)
+    seg = np.empty((1, e0 - s0))
+    for i in range(s0, e0):
+        seg[0, i - s0] = z[i]
+    res = np.empty((1, e0 - s0))
+    bad = _polyphase_apply(seg, kg, period, set_step, half, res)
+    for i in range(a, b):
+        out[i] = res[0, i - s0]
+    return bad
+
+
+def rail_map_stretch(settlement_m: np.ndarray, kernel_args: tuple, lo: int, hi: int,
+                     out: np.ndarray) -> None:
+    """Write the rail map of ``settlement_m`` at samples [lo, hi) into ``out[lo:hi]`` (in place):
+    ``RailDeformationOperator.apply(settlement_m)[lo:hi]``, the same numbers, from the
+    settlement within a kernel's length of the stretch. kernel_args: the operator's
+    :attr:`~solver.rail_operator.RailDeformationOperator.kernel_args`."""
+    kg, period, set_step, half = kernel_args
+    if _rail_map_stretch(settlement_m, kg, period, set_step, half, lo, hi, out) >= 0:
+        raise ValueError(f"settlement_m holds a non-finite value near samples {lo}-{hi}: "
+                         "the rail map needs finite settlement")
+
+
 def shim_section(rail_settled_m: np.ndarray, regional_m: np.ndarray, old_shim_m: np.ndarray,
                  i0: int, i1: int, reserve_m: float, runout_points: int, cell_points: int,
                  threshold_m: float) -> tuple[np.ndarray, int]:
-    """(new shim profile, cells touched): :func:`shim_profile` of the deviation
-    rail_settled - regional on [i0, i1) and :func:`~tunnelgym.costs.cells_touched` of the
-    change inside the section, the same numbers."""
-    dev = rail_settled_m[i0:i1] - regional_m[i0:i1]
+    """(new shim profile, cells touched inside the section) of shimming section [i0, i1) on
+    the rail map ``rail_settled_m`` (see module doc; :func:`shim_profile` of
+    rail_settled - regional, the same numbers, and
+    :func:`~tunnelgym.costs.cells_touched` of the change inside the section)."""
     new = old_shim_m.copy()
-    cells = _shim_kernel(dev, old_shim_m, new, i0, i1, reserve_m, shim_ramp(runout_points),
-                         cell_points, threshold_m)
+    cells = _shim_kernel(rail_settled_m, regional_m, old_shim_m, new, i0, i1, reserve_m,
+                         shim_ramp(runout_points), cell_points, threshold_m)
+    return new, int(cells)
+
+
+def readjust_section(rail_settled_m: np.ndarray, regional_m: np.ndarray, old_shim_m: np.ndarray,
+                     lo: int, hi: int, cell_origin: int, cell_points: int, threshold_m: float
+                     ) -> tuple[np.ndarray, int]:
+    """(new shim profile, cells changed) of readjusting the fasteners of [lo, hi) after a
+    grouting, on the rail map ``rail_settled_m`` of the lifted line (see module doc;
+    :func:`readjust_profile` of rail_settled - regional). Cells of ``cell_points`` samples on
+    the grid that starts at ``cell_origin`` <= lo (the sections' cells) count when a shim in
+    them changes by more than ``threshold_m``."""
+    new = old_shim_m.copy()
+    cells = _readjust_kernel(rail_settled_m, regional_m, old_shim_m, new, lo, hi, cell_origin,
+                             cell_points, threshold_m)
     return new, int(cells)
 
 

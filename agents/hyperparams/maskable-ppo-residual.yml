@@ -2,9 +2,9 @@
 # action), so the untrained deterministic policy is the teacher), keyed by env id like maskable-ppo.yml;
 #   tunnelgym train --algo maskable-ppo --hyperparams agents/hyperparams/maskable-ppo-residual.yml ...
 # Differences from maskable-ppo.yml and why:
-#   policy: ResidualPolicy, policy_kwargs.teacher  the optimised heuristic of each env (the yardstick the
-#                             learnt policy is measured against; agents/policies/tuned-*.json; the Large env
-#                             has no tuned heuristic shipped: practice-rules), prior_logit 3
+#   policy: ResidualPolicy, policy_kwargs.teacher  the heuristic the learnt policy is measured against
+#                             (practice-rules: no tuned heuristic is shipped for the v1 envs yet; name a
+#                             tuned-heuristic JSON to start from one), prior_logit 3
 #                             (the teacher's choice keeps 87-91 % of each component's probability at the start)
 #   normalize.norm_obs false  the teacher reads the env's own observation (features of order one)
 #   learning_rate lin_3e-4, n_epochs 10, clip_range 0.2 (maskable-ppo.yml's), ent_coef 0 (sampling
@@ -32,16 +32,16 @@ default: &default
   normalize: {norm_obs: false, norm_reward: true, gamma: 0.99}
   policy_kwargs: {net_arch: [128, 128], activation_fn: tanh, teacher: practice-rules, prior_logit: 3.0}
 
-tunnelgym/TunnelMaintenanceSmall-v0:
+tunnelgym/TunnelMaintenanceSmall-v1:
   <<: *default
-  policy_kwargs: {net_arch: [128, 128], activation_fn: tanh, teacher: tuned-practice-rules-small, prior_logit: 3.0}
+  policy_kwargs: {net_arch: [128, 128], activation_fn: tanh, teacher: practice-rules, prior_logit: 3.0}
 
-tunnelgym/TunnelMaintenance-v0:
+tunnelgym/TunnelMaintenance-v1:
   <<: *default
   n_timesteps: 1000000
-  policy_kwargs: {net_arch: [256, 256], activation_fn: tanh, teacher: tuned-practice-rules-standard, prior_logit: 3.0}
+  policy_kwargs: {net_arch: [256, 256], activation_fn: tanh, teacher: practice-rules, prior_logit: 3.0}
 
-tunnelgym/TunnelMaintenanceLarge-v0:
+tunnelgym/TunnelMaintenanceLarge-v1:
   <<: *default
   n_timesteps: 2000000
   batch_size: 512

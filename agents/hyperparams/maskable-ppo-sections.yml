@@ -26,14 +26,14 @@ default: &default
   normalize: {norm_obs: false, norm_reward: true, gamma: 0.99}
   policy_kwargs: {net_arch: {pi: [64, 64], vf: [64, 64]}, activation_fn: tanh}
 
-tunnelgym/TunnelMaintenanceSmall-v0:
+tunnelgym/TunnelMaintenanceSmall-v1:
   <<: *default
 
-tunnelgym/TunnelMaintenance-v0:
+tunnelgym/TunnelMaintenance-v1:
   <<: *default
   n_timesteps: 1000000
 
-tunnelgym/TunnelMaintenanceLarge-v0:
+tunnelgym/TunnelMaintenanceLarge-v1:
   <<: *default
   n_timesteps: 2000000
   batch_size: 512

@@ -26,15 +26,15 @@ default: &default
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, gamma: 0.99}
   policy_kwargs: {net_arch: [128, 128], activation_fn: tanh}
 
-tunnelgym/TunnelMaintenanceSmall-v0:
+tunnelgym/TunnelMaintenanceSmall-v1:
   <<: *default
 
-tunnelgym/TunnelMaintenance-v0:
+tunnelgym/TunnelMaintenance-v1:
   <<: *default
   n_timesteps: 1000000
   policy_kwargs: {net_arch: [256, 256], activation_fn: tanh}
 
-tunnelgym/TunnelMaintenanceLarge-v0:
+tunnelgym/TunnelMaintenanceLarge-v1:
   <<: *default
   n_timesteps: 2000000
   batch_size: 512

@@ -19,8 +19,8 @@
 # free text, copied to the summary
 description: restrict, shim then grout the deepest section; practice rules elsewhere
 
-# registered environment id (default tunnelgym/TunnelMaintenanceSmall-v0: 4 sections of 100 m)
-env: tunnelgym/TunnelMaintenanceSmall-v0
+# registered environment id (default tunnelgym/TunnelMaintenanceSmall-v1: 4 sections of 100 m)
+env: tunnelgym/TunnelMaintenanceSmall-v1
 
 # optional: number of sections (1-200) instead of the id's
 # n_sections: 4

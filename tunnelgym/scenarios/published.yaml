@@ -11,7 +11,8 @@ name: published
 description: >-
   The published case study: its car (secondary vertical suspension calibrated to the study's
   comfort thresholds, preset published_calibrated), track, segment and five soil layers (silty
-  fine sand over silty clays), line speed 80 km/h, the spec's settlement defaults.
+  fine sand over silty clays), line speed 80 km/h, the default settlement process (calibrated
+  to the spec's 10-year figures).
 model:
   preset: published_calibrated  # solver.presets: every parameter; the sections below override it
   vehicle:
