@@ -60,7 +60,7 @@ _ARCHITECTURES = POLICY_NAMES              # ``policy:`` name -> architecture
 
 VEC_ENVS = ("dummy", "subproc")
 _EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate",
-               "critic_warmup_steps")
+               "critic_warmup_steps", "executed_actions")
 _CKPT = re.compile(r"^ckpt_(\d+)\.zip$")
 _EVAL_COLUMNS = ("timesteps", "mean_cost", "se_cost", "n_episodes", "mean_safety_incidents",
                  "incident_fraction", "mean_months", "mean_comfort_exceedances", "wall_time_s")
@@ -472,6 +472,9 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     ``init_from``: a saved policy (:mod:`agents.policy_io` JSON) whose weights the new policy starts
     from (:func:`init_weights_from`: same algorithm and architecture; a per-section policy may come
     from an env with another number of sections, a curriculum); not with ``pretrain``.
+    The rollouts store the action the env carried out (``info["action_executed"]``) with its
+    log-probability in place of a sampled one the env overrode (:mod:`agents.executed_actions`);
+    ``executed_actions: false`` in the hyperparameters keeps the sampled ones.
     """
     import gymnasium as gym
     import torch
@@ -521,11 +524,15 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     warmup = hp.get("critic_warmup_steps", 0)
     if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
         raise ValueError(f"critic_warmup_steps={warmup!r} is invalid: must be an integer >= 0 (env steps)")
+    executed = hp.get("executed_actions", True)
+    if not isinstance(executed, bool):
+        raise ValueError(f"executed_actions={executed!r} is invalid: must be true (learn from the action the env "
+                         "carried out, info['action_executed']) or false (from the sampled one)")
     run_dir = Path(out_dir)
     cfg = {"algo": algo, "env_id": env_id, "env_kwargs": dict(env_kwargs or {}), "seed": seed, "n_envs": n_envs,
            "timesteps": timesteps, "hyperparameters": hp, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
            "eval_seed": eval_seed, "checkpoint_freq": checkpoint_freq, "keep_checkpoints": keep_checkpoints,
-           "vec": vec, "critic_warmup_steps": warmup}
+           "vec": vec, "critic_warmup_steps": warmup, "executed_actions": executed}
     if init_from is not None:
         if pretrain is not None:
             raise ValueError("init_from and pretrain are exclusive: start from a saved policy or clone one")
@@ -617,13 +624,20 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
                 _atomic_write_bytes(run_dir / "run.json", (json.dumps(cfg, indent=1, default=str) + "\n").encode())
         ref: dict[str, Any] = {}
         cb = _callbacks(ref, cfg, run_dir, progress)
+        learn_cb: Any = cb
+        if executed:
+            from stable_baselines3.common.callbacks import CallbackList
+
+            from .executed_actions import ExecutedActionCallback
+
+            learn_cb = CallbackList([ExecutedActionCallback(), cb])
         remaining = timesteps - int(model.num_timesteps)
         t0 = time.perf_counter()
         start_steps = int(model.num_timesteps)
         try:
             if remaining > 0:
                 with _fast_distributions():
-                    model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=not resume,
+                    model.learn(total_timesteps=remaining, callback=learn_cb, reset_num_timesteps=not resume,
                                 tb_log_name="run")
         except TrainingDivergedError:
             raise  # the newest checkpoint holds the last finite weights: do not overwrite it

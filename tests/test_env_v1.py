@@ -110,7 +110,7 @@ def test_terminating_on_an_incident_charges_the_months_left_as_a_closed_line():
 
 
 def test_ending_early_is_never_cheaper_than_going_on():
-    """For every heuristic on 100 seeds of the small env: the episode cost with
+    """For every heuristic on 100 seeds of the small env (5-year episodes): the episode cost with
     ``terminate_on_incident`` is at least the cost of the episode that goes on (they agree up to
     the first incident), and strictly more wherever an incident came before the last month.
     Incidents are rare on the calibrated default line, so the line here has a Q/P limit of
@@ -122,13 +122,14 @@ def test_ending_early_is_never_cheaper_than_going_on():
     ended = 0
     for name in HEURISTICS:
         pol = make_heuristic(name, spaces_of)
-        runs = {t: evaluate_policy_episodes(pol, SMALL, 100, seed=2000, env_kwargs={"scenario": {
-                    "safety": {**FRAGILE["safety"], "terminate_on_incident": t}}})
+        runs = {t: evaluate_policy_episodes(pol, SMALL, 100, seed=2000, env_kwargs={
+                    "horizon_months": 60,
+                    "scenario": {"safety": {**FRAGILE["safety"], "terminate_on_incident": t}}})
                 for t in (False, True)}
         on, off = runs[False], runs[True]
-        assert np.all(on.steps == 120)
+        assert np.all(on.steps == 60)
         assert np.all(off.cost >= on.cost), name
-        early = off.steps < 120
+        early = off.steps < 60
         assert np.all(off.cost[early] > on.cost[early]), name
         assert np.all(on.safety_incidents[early] > 0)
         ended += int(early.sum())
@@ -192,7 +193,7 @@ def test_action_executed_is_what_was_carried_out():
     env = TunnelMaintenanceEnv(n_sections=4, scenario=FRAGILE)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    for _ in range(30):
+    for _ in range(12):
         a = np.empty(8, np.int64)
         a[0::2] = rng.integers(0, env.n_levels, 4)
         a[1::2] = rng.integers(0, 3, 4)

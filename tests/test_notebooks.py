@@ -41,8 +41,14 @@ def test_the_notebooks_are_there():
     assert {p.name for p in NOTEBOOKS} == EXPECTED
 
 
+#: the notebooks whose run takes over ~20 s on 2 cores: their kernel runs are in ``make test-slow``
+#: (the default suite still checks that their saved copies ran in full, below)
+LONG = {"solver_tour.ipynb", "thresholds_and_surfaces.ipynb", "training_ppo.ipynb"}
+
+
 @pytest.mark.timeout(NOTEBOOK_TIMEOUT_S)
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.name in LONG else p
+                                  for p in NOTEBOOKS], ids=lambda p: p.stem)
 def test_notebook_runs_in_a_kernel(path, monkeypatch, tmp_path, record_property):
     monkeypatch.setenv("TUNNELGYM_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setenv("TUNNELGYM_NOTEBOOK_OUT", str(tmp_path / "out"))
