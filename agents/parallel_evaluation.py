@@ -14,11 +14,17 @@ policy (and its env, or takes the one its worker's previous chunk left) in the w
 :func:`agents.evaluation.evaluate_on_env` with one BLAS/torch thread and returns its
 :class:`~agents.evaluation.EpisodeStats`. The chunks are joined
 in seed order, so the result equals the serial evaluation whatever the executor or chunking.
+
+Interrupted (Ctrl-C), :func:`evaluate_parallel` raises :class:`EvaluationInterrupted`, a
+KeyboardInterrupt carrying the chunks that finished (``partial``, joined in seed order), so a
+caller can still report them; :func:`recording` collects every evaluation finished inside a block
+(``tunnelgym bench`` reports the policies done before the interruption).
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import pickle
 import threading
 from collections import OrderedDict
@@ -26,11 +32,52 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from solver.sweeps.parallel import blas_threads, chunk, executor_kind
+from solver.sweeps.parallel import blas_threads, chunk, executor_kind, run_tasks
 
 from .evaluation import METRICS, EpisodeStats, evaluate_on_env
 from .optimise import _full_env_id
 from .policy_spec import PolicySpec
+
+
+class EvaluationInterrupted(KeyboardInterrupt):
+    """An evaluation interrupted (KeyboardInterrupt): ``partial`` holds the episodes of the chunks
+    that finished, joined in seed order (None if none did), of ``n_episodes`` asked for."""
+
+    def __init__(self, partial: EpisodeStats | None, n_episodes: int, policy: str = ""):
+        self.partial = partial
+        self.n_episodes = int(n_episodes)
+        self.policy = policy
+        done = 0 if partial is None else len(partial)
+        super().__init__(f"{done} of {self.n_episodes} episodes of {policy or 'the policy'} finished")
+
+
+_RECORD: contextvars.ContextVar[list | None] = contextvars.ContextVar("_RECORD", default=None)
+
+
+@contextlib.contextmanager
+def recording() -> Iterator[list[EpisodeStats]]:
+    """``with recording() as done:``: every :func:`evaluate_parallel` that finishes inside the
+    block appends its EpisodeStats to ``done`` (in the order they finish)."""
+    done: list[EpisodeStats] = []
+    token = _RECORD.set(done)
+    try:
+        yield done
+    finally:
+        _RECORD.reset(token)
+
+
+def select_seeds(stats: EpisodeStats, seeds: Any) -> EpisodeStats:
+    """The episodes of ``stats`` with the given reset seeds, in that order (ValueError naming
+    the missing ones)."""
+    pos = {int(s): i for i, s in enumerate(stats.seeds)}
+    want = [int(s) for s in np.asarray(seeds).ravel()]
+    missing = [s for s in want if s not in pos]
+    if missing:
+        raise ValueError(f"seeds={missing[:10]} are not among the episodes of {stats.policy!r}")
+    idx = np.array([pos[s] for s in want], dtype=int)
+    arrays = {m: np.asarray(getattr(stats, m))[idx] for m in ("seeds",) + METRICS}
+    return EpisodeStats(policy=stats.policy, env=stats.env, env_kwargs=dict(stats.env_kwargs), **arrays)
+
 
 #: most episodes in one chunk of :func:`evaluate_parallel`'s default chunking on a local pool
 CHUNK_EPISODES = 50
@@ -131,7 +178,11 @@ def evaluate_parallel(spec: PolicySpec, env_id: str, n_episodes: int, seed: int,
     kwargs = dict(env_kwargs or {})
     seeds = list(range(seed, seed + n_episodes))
     if executor is None:
-        return evaluate_chunk((spec, env_id, kwargs, seed, n_episodes, deterministic))
+        try:
+            stats = evaluate_chunk((spec, env_id, kwargs, seed, n_episodes, deterministic))
+        except KeyboardInterrupt:
+            raise EvaluationInterrupted(None, n_episodes, spec.name) from None
+        return _recorded(stats)
     if n_chunks is None:
         workers = getattr(executor, "_max_workers", None)
         if isinstance(workers, int) and workers > 0:
@@ -141,29 +192,37 @@ def evaluate_parallel(spec: PolicySpec, env_id: str, n_episodes: int, seed: int,
     if isinstance(n_chunks, bool) or not isinstance(n_chunks, (int, np.integer)) or n_chunks < 1:
         raise ValueError(f"n_chunks={n_chunks!r} is invalid: must be an integer >= 1")
     parts = chunk(seeds, min(int(n_chunks), n_episodes))
-    futures = [executor.submit(evaluate_chunk, (spec, env_id, kwargs, p[0], len(p), deterministic, True))
-               for p in parts]
+    tasks = [(spec, env_id, kwargs, p[0], len(p), deterministic, True) for p in parts]
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=n_episodes, unit="episode", desc=spec.name, leave=False)
-    results: list[EpisodeStats] = []
+    done: dict[int, EpisodeStats] = {}
+
+    def keep(i: int, stats: EpisodeStats) -> None:
+        done[i] = stats
+        if bar is not None:
+            bar.update(len(stats))
+
     try:
-        for f in futures:
-            results.append(f.result())
-            if bar is not None:
-                bar.update(len(results[-1]))
-    except BaseException:
-        for f in futures:
-            f.cancel()
-        raise
+        run_tasks(evaluate_chunk, tasks, executor, progress=False, on_result=keep)
+    except KeyboardInterrupt:
+        partial = join_stats([done[i] for i in sorted(done)]) if done else None
+        raise EvaluationInterrupted(partial, n_episodes, spec.name) from None
     finally:
         if bar is not None:
             bar.close()
         if executor_kind(executor) != "processes":
             _close_idle_envs()          # chunks that ran in this process leave no env behind
-    return join_stats(results)
+    return _recorded(join_stats([done[i] for i in range(len(tasks))]))
+
+
+def _recorded(stats: EpisodeStats) -> EpisodeStats:
+    record = _RECORD.get()
+    if record is not None:
+        record.append(stats)
+    return stats
 
 
 def _close_idle_envs() -> None:
@@ -175,4 +234,5 @@ def _close_idle_envs() -> None:
         e.close()
 
 
-__all__ = ["evaluate_parallel", "evaluate_chunk", "join_stats", "CHUNK_EPISODES"]
+__all__ = ["evaluate_parallel", "evaluate_chunk", "join_stats", "select_seeds", "recording",
+           "EvaluationInterrupted", "CHUNK_EPISODES"]

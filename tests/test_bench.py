@@ -192,3 +192,28 @@ def test_plot_has_the_incident_panel(hand_rows, tmp_path, monkeypatch):
     assert [p.get_facecolor() for p in ax_inc.patches] == [p.get_facecolor() for p in ax_cost.patches]
     assert "incidents" in ax_inc.get_xlabel()
     close(figures[0])
+
+
+def test_interrupted_bench_reports_the_finished_policies(capsys, monkeypatch, tmp_path):
+    import agents.parallel_evaluation as pe
+
+    real = pe.evaluate_chunk
+    calls = []
+
+    def chunk(task):                                   # a Ctrl-C during the second chunk of the second policy
+        calls.append(task)
+        if len(calls) == 5:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(pe, "evaluate_chunk", chunk)
+    argv = ["bench", "--episodes", "30", "--horizon-months", "6", "--seed", "7", "--workers", "1",
+            "--policies", "do-nothing,practice-rules,threshold-maintenance", "--out", str(tmp_path / "b")]
+    assert main(argv + ["--json"]) == 130
+    captured = capsys.readouterr()
+    rows = json.loads(captured.out)
+    assert [(r["policy"], r["n_episodes"], r["seeds"]) for r in rows] == [("do-nothing", 30, "7..36"),
+                                                                          ("practice-rules", 10, "7..16")]
+    assert all(r["ci_low"] <= r["mean_cost"] <= r["ci_high"] for r in rows)
+    assert "interrupted: 1 of the policies evaluated on all 30 episodes, 1 in part" in captured.err
+    assert "nothing written to --out" in captured.err and not (tmp_path / "b").exists()

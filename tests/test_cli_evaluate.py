@@ -82,3 +82,48 @@ def test_errors(capsys):
     assert main(["evaluate", "--policy", "do-nothing", "--scenario", "no_such_file.yaml",
                  "--episodes", "1"]) == 2
     assert "scenario='no_such_file.yaml' is invalid" in capsys.readouterr().err
+
+
+def _interrupt_chunk(monkeypatch, at: int) -> None:
+    """Make the ``at``-th chunk evaluated in this process raise KeyboardInterrupt (a Ctrl-C)."""
+    import agents.parallel_evaluation as pe
+
+    real = pe.evaluate_chunk
+    calls = []
+
+    def chunk(task):
+        calls.append(task)
+        if len(calls) == at:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(pe, "evaluate_chunk", chunk)
+
+
+def test_interrupted_evaluation_reports_the_finished_episodes(capsys, monkeypatch):
+    args = ["evaluate", "--policy", "practice-rules", "--episodes", "30", "--horizon-months", "6", "--seed", "4",
+            "--workers", "1", "--no-progress"]                     # 3 in-process chunks of 10 episodes
+    _interrupt_chunk(monkeypatch, 3)
+    assert main(args + ["--json"]) == 130
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert "interrupted: 20 of 30 episodes of practice-rules finished" in captured.err
+    assert "Traceback" not in captured.err
+    assert out["interrupted"] is True and out["n_episodes"] == 20 and out["n_episodes_requested"] == 30
+    monkeypatch.undo()
+    assert main(args[:4] + ["20"] + args[5:] + ["--json"]) == 0      # the same 20 seeds, uninterrupted
+    ref = json.loads(capsys.readouterr().out)
+    assert {k: out[k] for k in ref if k != "n_episodes"} == {k: ref[k] for k in ref if k != "n_episodes"}
+    _interrupt_chunk(monkeypatch, 2)
+    assert main(args) == 130
+    text = capsys.readouterr().out
+    assert "10 of 30, interrupted (seeds 4..13)" in text and "95 % CI [" in text
+
+
+def test_interrupted_against_pairs_the_finished_seeds(capsys, monkeypatch):
+    _interrupt_chunk(monkeypatch, 5)                                  # the second chunk of the second policy
+    assert main(["evaluate", "--policy", "do-nothing", "--against", "do-nothing", "--episodes", "30",
+                 "--horizon-months", "6", "--workers", "1", "--json"]) == 130
+    out = json.loads(capsys.readouterr().out)
+    assert out["n_episodes"] == 30 and out["against"]["n_episodes"] == 10
+    assert out["against"]["mean_difference"] == 0.0

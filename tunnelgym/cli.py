@@ -7,7 +7,9 @@ add one entry to the table.
 
 Exit codes: 0 success, 2 bad input (argument, parameter file, CSV, ``ValueError`` raised by the
 solver), 3 the integration diverged (:class:`solver.exceptions.SolverDivergenceError`),
-130 interrupted (Ctrl-C). Errors print ``tunnelgym: error: ...`` on stderr, never a traceback.
+130 interrupted (Ctrl-C: the worker processes are stopped; a sweep keeps every finished cell in
+its result cache and says so, ``evaluate`` and ``bench`` print the episodes that finished). Errors
+print ``tunnelgym: error: ...`` on stderr, never a traceback.
 With ``--json`` stdout carries exactly one JSON object; warnings go to stderr.
 """
 
@@ -459,8 +461,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
             print(f"{PROG}: error: cannot access{name}: {exc.strerror or exc}", file=sys.stderr)
             return EXIT_USAGE
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a sweep's says what it kept (solver.sweeps.driver.SweepInterrupted)
+        print(f"{PROG}: interrupted" + (f": {exc}" if str(exc) else ""), file=sys.stderr)
         return EXIT_INTERRUPTED
 
 

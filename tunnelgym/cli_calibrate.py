@@ -23,7 +23,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .cli_types import add_executor_args, add_params_argument, load_params_arg, nonneg_int, pos_int
+from .cli_types import (
+    add_executor_args,
+    add_params_argument,
+    check_executor_args,
+    load_params_arg,
+    nonneg_int,
+    pos_int,
+)
 
 __all__ = ["CALIBRATE_HELP", "CALIBRATE_DESCRIPTION", "add_calibrate_arguments", "run_calibrate",
            "SENSITIVITY_HELP", "SENSITIVITY_DESCRIPTION", "add_sensitivity_arguments",
@@ -63,10 +70,9 @@ def _names(text: str, option: str) -> list[str]:
 
 
 def _check_executor(args: argparse.Namespace) -> None:
-    if args.workers is not None and args.workers < 1:
+    if args.workers is not None and args.workers < 1:  # (argparse takes only >= 1; callers may not)
         raise ValueError(f"--workers={args.workers} is out of range: must be >= 1")
-    if args.dask is not None and args.workers is not None:
-        _warn("--workers is ignored with --dask (the cluster sets the workers)")
+    check_executor_args(args)
 
 
 def _check_out(path: str, option: str, suffixes: tuple[str, ...]) -> None:

@@ -26,7 +26,14 @@ import math
 import sys
 from typing import TYPE_CHECKING, Any
 
-from .cli_types import add_executor_args, add_params_argument, load_params_arg, nonneg_int, pos_int
+from .cli_types import (
+    add_executor_args,
+    add_params_argument,
+    check_executor_args,
+    load_params_arg,
+    nonneg_int,
+    pos_int,
+)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -126,10 +133,9 @@ def _warn(msg: str) -> None:
 
 
 def _common_checks(args: argparse.Namespace) -> None:
-    if args.workers is not None and args.workers < 1:
+    if args.workers is not None and args.workers < 1:  # (argparse takes only >= 1; callers may not)
         raise ValueError(f"--workers={args.workers} is out of range: must be >= 1")
-    if args.dask is not None and args.workers is not None:
-        _warn("--workers is ignored with --dask (the cluster sets the workers)")
+    check_executor_args(args)
 
 
 def run_thresholds(args: argparse.Namespace) -> int:

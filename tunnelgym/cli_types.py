@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -48,13 +49,14 @@ def add_params_argument(group: argparse.ArgumentParser | argparse._ArgumentGroup
 # ----------------------------------------------------------------------------- executor options
 def add_executor_args(group: argparse.ArgumentParser | argparse._ArgumentGroup, what: str, *,
                       workers_note: str | None = None, cache: bool = False) -> None:
-    """Add the executor options of a parallel command to ``group`` (a parser or an argument
-    group), in this order: ``--workers N`` (local worker processes, None = one per CPU core;
-    ``workers_note`` adds a clause to that default in the help, e.g. "at most one per cell"),
-    ``--dask ADDRESS`` (run the ``what``, e.g. "cells", on a Dask distributed scheduler),
-    with ``cache`` ``--no-cache`` (the on-disk result cache), and ``--no-progress``."""
+    """Add the executor options of a command that runs many tasks to ``group`` (a parser or an
+    argument group), the same on every such command, in this order: ``--workers N`` (local
+    worker processes, an integer >= 1, None = one per CPU core; ``workers_note`` adds a clause
+    to that default in the help, e.g. "at most one per cell"), ``--dask ADDRESS`` (run the
+    ``what``, e.g. "cells", on a Dask distributed scheduler), with ``cache`` ``--no-cache`` (the
+    on-disk result cache), and ``--no-progress``. Check them with :func:`check_executor_args`."""
     default = "one per CPU core" + (f", {workers_note}" if workers_note else "")
-    group.add_argument("--workers", type=int, default=None, metavar="N",
+    group.add_argument("--workers", type=pos_int, default=None, metavar="N",
                        help=f"local worker processes (default: {default}; 1 = in-process)")
     group.add_argument("--dask", metavar="ADDRESS", default=None,
                        help=f"run the {what} on a Dask distributed scheduler (e.g. "
@@ -64,6 +66,18 @@ def add_executor_args(group: argparse.ArgumentParser | argparse._ArgumentGroup, 
                            help="neither read nor write the on-disk result cache")
     group.add_argument("--no-progress", action="store_true",
                        help="no progress bar on stderr (it is shown only on a terminal anyway)")
+
+
+def check_executor_args(args: argparse.Namespace) -> None:
+    """Warn (stderr) about ``--workers`` given with ``--dask``, where the cluster sets the workers."""
+    if getattr(args, "dask", None) is not None and getattr(args, "workers", None) is not None:
+        print("tunnelgym: warning: --workers is ignored with --dask (the cluster sets the workers)",
+              file=sys.stderr)
+
+
+def show_progress(args: argparse.Namespace) -> bool:
+    """Whether to draw a progress bar: not ``--no-progress`` and stderr is a terminal."""
+    return not getattr(args, "no_progress", False) and sys.stderr.isatty()
 
 
 def load_params_arg(value: str | None, option: str = "--params") -> ModelParams:

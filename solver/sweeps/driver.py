@@ -7,13 +7,18 @@ affects its result, hashed into the cache key by
 (:mod:`solver.sweeps.result_cache`), runs the others on an executor
 (:mod:`solver.sweeps.parallel`: the one given, or one made for the sweep with
 :func:`~solver.sweeps.parallel.warm_worker` as initializer), the costliest first, with a
-progress bar, and stores each new result. :func:`solver.sweeps.thresholds.compute_thresholds`
-and :func:`solver.sweeps.surfaces.compute_surface` are built on it.
+progress bar, and stores each result (atomically) the moment it returns, on a local pool as on
+Dask. Interrupted (Ctrl-C), it stops the workers it made and raises :class:`SweepInterrupted`,
+a :class:`KeyboardInterrupt` saying how many cells the cache holds: the same sweep run again
+computes only the others, and gives the same results bit for bit (a cached result is read back
+exactly). :func:`solver.sweeps.thresholds.compute_thresholds` and
+:func:`solver.sweeps.surfaces.compute_surface` are built on it.
 """
 
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 from ..model import MODES
@@ -27,7 +32,25 @@ if TYPE_CHECKING:
 
     from .result_cache import ResultCache
 
-__all__ = ["run_cells", "validate_common"]
+__all__ = ["run_cells", "validate_common", "SweepInterrupted"]
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep interrupted (KeyboardInterrupt) after ``n_kept`` of its ``n_cells`` cells were in
+    the result cache (those found there and those stored since); ``cache_root``: the cache's
+    directory, None when the cache is disabled. ``str()`` is the message for the user."""
+
+    def __init__(self, n_kept: int, n_cells: int, cache_root: Path | None):
+        self.n_kept = int(n_kept)
+        self.n_cells = int(n_cells)
+        self.cache_root = cache_root
+        if cache_root is None:
+            msg = f"no cell kept of {self.n_cells}: the result cache is disabled"
+        else:
+            left = self.n_cells - self.n_kept
+            msg = (f"{self.n_kept} of {self.n_cells} cells kept in the result cache ({cache_root}); "
+                   f"run the same command again to resume: it computes only the {left} missing")
+        super().__init__(msg)
 
 
 def _check_grid(name: str, values: Iterable[float], low: float, high: float) -> list[float]:
@@ -65,7 +88,9 @@ def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_d
     Pending cells run costliest first on ``executor`` (used, not shut down), else on
     ``make_executor(workers, dask_address)`` with :func:`~solver.sweeps.parallel.warm_worker`
     ``(params, mode)`` as initializer (``workers`` default: one process per core, at most one
-    per pending cell). Returns (results in task order, number of cache hits, executor kind).
+    per pending cell). Each result is stored as it returns (an unwritable cache: one
+    RuntimeWarning, the sweep goes on). Returns (results in task order, number of cache hits,
+    executor kind); raises :class:`SweepInterrupted` on a KeyboardInterrupt.
     """
     keys = [cache.key_for(t.cache_payload()) for t in tasks]
     results: list[Any] = [None] * len(tasks)
@@ -80,13 +105,30 @@ def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_d
                 pass
         pending.append(i)
     n_hit = len(tasks) - len(pending)
-    kind = "cache"
-    if pending:
-        order = sorted(pending, key=lambda i: -tasks[i].cost())
-        todo = [tasks[i] for i in order]
+    if not pending:
+        return results, n_hit, "cache"
+    order = sorted(pending, key=lambda i: -tasks[i].cost())
+    todo = [tasks[i] for i in order]
+    stored = 0
+    unwritable = False
+
+    def keep(j: int, result: Any) -> None:
+        nonlocal stored, unwritable
+        i = order[j]
+        results[i] = result
+        if not cache.enabled or unwritable:
+            return
+        try:
+            cache.put_json(keys[i], to_dict(result), inputs=tasks[i].cache_payload())
+            stored += 1
+        except OSError as exc:  # an unwritable cache must not lose the results
+            unwritable = True
+            warnings.warn(f"result cache not written ({cache.root}): {exc}", RuntimeWarning, stacklevel=2)
+
+    try:
         if executor is not None:
             kind = executor_kind(executor)
-            out = run_tasks(fn, todo, executor, progress=progress, desc=desc)
+            run_tasks(fn, todo, executor, progress=progress, desc=desc, on_result=keep)
         else:
             w = workers
             if w is None and dask_address is None:
@@ -94,11 +136,7 @@ def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_d
             with make_executor(w, dask_address, initializer=warm_worker,
                                initargs=(params, mode)) as ex:
                 kind = executor_kind(ex)
-                out = run_tasks(fn, todo, ex, progress=progress, desc=desc)
-        for i, r in zip(order, out):
-            results[i] = r
-            try:
-                cache.put_json(keys[i], to_dict(r), inputs=tasks[i].cache_payload())
-            except OSError as exc:  # an unwritable cache must not lose the results
-                warnings.warn(f"result cache not written ({cache.root}): {exc}", RuntimeWarning, stacklevel=2)
+                run_tasks(fn, todo, ex, progress=progress, desc=desc, on_result=keep)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(n_hit + stored, len(tasks), cache.root if cache.enabled else None) from None
     return results, n_hit, kind
