@@ -17,12 +17,15 @@ their defaults and ranges) so an optimiser can search them. Common to all:
   back to shimming if it also wants shimming and shimming is allowed, otherwise "none";
 * at most ``capacity`` works (default 2, the default scenario's monthly capacity) are
   requested, ranked by the policy's priority (measured 10 m-chord offset, largest first, then
-  lower section index; :class:`PreventiveGrouting` ranks by measured depth). The env still
-  enforces its own capacity;
+  lower section index; :class:`PreventiveGrouting` ranks by measured depth, :class:`IndexGuard`
+  by the larger of the measured wheel unloading and Q/P ratios). The env still enforces its own
+  capacity;
 * a masked speed level is replaced by the nearest allowed more restrictive level (else the
-  nearest allowed less restrictive one). The env's masks allow every speed level.
+  nearest allowed less restrictive one). The env masks every level but the lowest in a section
+  under an emergency restriction (after an incident, until works are done there), so there every
+  policy asks for the lowest level and the env never overrides its speed.
 
-The five policies here decide in one compiled kernel (:func:`_act_kernel`: ~3 us a ``predict``
+The six policies here decide in one compiled kernel (:func:`_act_kernel`: ~3 us a ``predict``
 for 12 sections, against 30-60 us for the numpy rules); the numpy rules (:meth:`HeuristicPolicy._rule`,
 :meth:`HeuristicPolicy._act_one`) remain the reference, the kernel's decisions equal theirs
 (tests/test_evaluation_speed.py), and a subclass that overrides a rule, or an observation holding
@@ -430,6 +433,54 @@ class PracticeRules(HeuristicPolicy):
         return speed, chord > p["shim_chord_mm"], reserve < p["grout_reserve_mm"]
 
 
+class IndexGuard(HeuristicPolicy):
+    """Speed restrictions that guard the safety indices; works as the practice rules decide them,
+    first where the margin to the limits is smallest.
+
+    Let ``u`` and ``q`` be a section's measured wheel unloading and Q/P (the observation's
+    ``wheel_unloading`` and ``derailment_coefficient`` features: last month's indices at the
+    section's speed, with the measurement noise, each divided by its limit). If
+    ``max(u, q) > fraction`` the section is restricted one level further than its current level
+    (up to ``L - 1``); if both are below ``fraction * lift_ratio`` it is lifted one level towards
+    line speed; in between it keeps its level (hysteresis). Works as :class:`PracticeRules`:
+    shim where the measured 10 m-chord offset exceeds ``shim_chord_mm``, grout where the shim
+    reserve (``shim_reserve`` x ``shim_reserve_mm``) is below ``grout_reserve_mm`` (preferred;
+    if masked, shim when that is wanted and allowed). Beyond the capacity, works are kept where
+    ``max(u, q)`` is largest (the smallest margin), then in lower sections.
+    """
+
+    name = "index-guard"
+    PARAMS: ClassVar[ParamSpec] = {"fraction": (0.9, 1e-6, 50.0, False),
+                                   "lift_ratio": (0.8, 0.0, 1.0, False),
+                                   "shim_chord_mm": (6.0, 0.0, 500.0, False),
+                                   "grout_reserve_mm": (10.0, 0.0, 1000.0, False),
+                                   "shim_reserve_mm": (30.0, 1e-6, 1000.0, False)}
+    SEARCH: ClassVar[dict[str, tuple[float, float]]] = {"fraction": (0.3, 1.5), "lift_ratio": (0.2, 1.0),
+                                                        "shim_chord_mm": (1.0, 30.0),
+                                                        "grout_reserve_mm": (0.0, 30.0)}
+    _KERNEL = (5, ("fraction", "lift_ratio", "shim_chord_mm", "grout_reserve_mm", "shim_reserve_mm"))
+
+    @classmethod
+    def _check_params(cls, p: dict[str, float]) -> None:
+        _check_reserves(cls.__name__, p)
+
+    def _priority(self, feats: dict[str, np.ndarray]) -> np.ndarray:
+        return np.maximum(feats["wheel_unloading"], feats["derailment_coefficient"])
+
+    def _rule(self, feats: dict[str, np.ndarray], time_left: float, levels: np.ndarray):
+        p = self.params
+        u, q = feats["wheel_unloading"], feats["derailment_coefficient"]
+        lift_below = p["fraction"] * p["lift_ratio"]
+        restrict = np.maximum(u, q) > p["fraction"]
+        lift = (u < lift_below) & (q < lift_below) & ~restrict
+        speed = levels.copy()
+        speed[restrict] = np.minimum(levels[restrict] + 1, self.n_levels - 1)
+        speed[lift] = np.maximum(levels[lift] - 1, 0)
+        chord = _mm("chord_offset", feats["chord_offset"])
+        reserve = feats["shim_reserve"] * p["shim_reserve_mm"]
+        return speed, chord > p["shim_chord_mm"], reserve < p["grout_reserve_mm"]
+
+
 #: columns of depth, chord offset, speed level, shim reserve, since grouting, car-body
 #: acceleration, wheel unloading, Q/P in a section's features (as :data:`_act_kernel` reads them)
 _FEATURE_COLUMNS = np.array([_FEATURE_INDEX[f] for f in (
@@ -443,10 +494,10 @@ _KERNEL_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 @jit
 def _act_kernel(kind: int, obs: np.ndarray, masks: np.ndarray, n: int, L: int, col: np.ndarray, p: np.ndarray,
                 cap: int, out: np.ndarray) -> bool:
-    """:meth:`HeuristicPolicy._act_one` of the five policies, for every row of ``obs`` (k, 9 n + 1),
+    """:meth:`HeuristicPolicy._act_one` of the six policies, for every row of ``obs`` (k, 9 n + 1),
     float32 or float64) with ``masks`` (k or 1, n (L + 3)) into ``out`` (k, 2 n). ``kind``: 0
     do-nothing, 1 speed restriction, 2 threshold maintenance, 3 preventive grouting, 4 practice
-    rules; ``col``: :data:`_FEATURE_COLUMNS`; ``p``: the mm factors of chord offset and depth,
+    rules, 5 index guard; ``col``: :data:`_FEATURE_COLUMNS`; ``p``: the mm factors of chord offset and depth,
     the since-grouting scale (months), then the rule's parameters in the order of the class's
     ``_KERNEL`` (arguments, not globals: a cached kernel never holds stale constants). Every step as the
     numpy rules compute it (the same operations on the same float64 values, so the same
@@ -506,6 +557,20 @@ def _act_kernel(kind: int, obs: np.ndarray, masks: np.ndarray, n: int, L: int, c
                 reserve = np.float64(obs[r, b + col[3]]) * p[5]
                 want_shim = c > p[0]
                 want_grout = reserve < p[4]
+            elif kind == 5:
+                unl = np.float64(obs[r, b + col[6]])
+                qp = np.float64(obs[r, b + col[7]])
+                x = unl if unl >= qp else qp
+                prio[i] = x
+                lift_below = p[0] * p[1]
+                s = level
+                if x > p[0]:
+                    s = min(level + 1, L - 1)
+                elif unl < lift_below and qp < lift_below:
+                    s = max(level - 1, 0)
+                reserve = np.float64(obs[r, b + col[3]]) * p[4]
+                want_shim = chord * mm_chord > p[2]
+                want_grout = reserve < p[3]
             if s < 0:
                 s = 0
             if s > L - 1:
@@ -549,7 +614,7 @@ def _act_kernel(kind: int, obs: np.ndarray, masks: np.ndarray, n: int, L: int, c
 
 HEURISTICS: dict[str, type[HeuristicPolicy]] = {
     cls.name: cls for cls in (DoNothing, SpeedRestrictionOnExceedance, ThresholdMaintenance,
-                              PreventiveGrouting, PracticeRules)
+                              PreventiveGrouting, PracticeRules, IndexGuard)
 }
 
 
@@ -563,4 +628,4 @@ def make_heuristic(name: str, env: Any, **params: float) -> HeuristicPolicy:
 
 
 __all__ = ["HeuristicPolicy", "DoNothing", "SpeedRestrictionOnExceedance", "ThresholdMaintenance",
-           "PreventiveGrouting", "PracticeRules", "HEURISTICS", "make_heuristic", "FEATURE_NAMES"]
+           "PreventiveGrouting", "PracticeRules", "IndexGuard", "HEURISTICS", "make_heuristic", "FEATURE_NAMES"]

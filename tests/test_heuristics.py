@@ -76,6 +76,7 @@ AGGRESSIVE = {
     "preventive-grouting": {"interval_months": 1.0, "min_depth_mm": 0.0},
     "practice-rules": {"shim_chord_mm": 0.0, "level1_chord_mm": 1.0, "level2_chord_mm": 2.0,
                        "level3_chord_mm": 3.0, "grout_reserve_mm": 29.0},
+    "index-guard": {"fraction": 0.05, "lift_ratio": 0.5, "shim_chord_mm": 0.0, "grout_reserve_mm": 29.0},
 }
 
 
