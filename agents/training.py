@@ -60,10 +60,11 @@ _ARCHITECTURES = POLICY_NAMES              # ``policy:`` name -> architecture
 
 VEC_ENVS = ("dummy", "subproc")
 _EXTRA_KEYS = ("policy", "n_envs", "n_timesteps", "normalize", "policy_kwargs", "learning_rate",
-               "critic_warmup_steps", "executed_actions")
+               "critic_warmup_steps", "executed_actions", "lagrangian")
 _CKPT = re.compile(r"^ckpt_(\d+)\.zip$")
 _EVAL_COLUMNS = ("timesteps", "mean_cost", "se_cost", "n_episodes", "mean_safety_incidents",
-                 "incident_fraction", "mean_months", "mean_comfort_exceedances", "wall_time_s")
+                 "incident_fraction", "mean_months", "mean_comfort_exceedances", "lagrange_multiplier",
+                 "wall_time_s")
 
 
 def _check_algo(algo: str) -> str:
@@ -148,9 +149,10 @@ def _make_env(env_id: str, **kwargs: Any):
 
 def make_training_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict | None = None,
                       vec: str = "dummy", monitor_dir: str | None = None,
-                      append_monitor: bool = False) -> VecEnv:
+                      append_monitor: bool = False, wrapper_class: Any = None) -> VecEnv:
     """``n_envs`` monitored envs in a DummyVecEnv (one process) or SubprocVecEnv, seeded
-    ``seed, seed + 1, ...`` at their first reset."""
+    ``seed, seed + 1, ...`` at their first reset; ``wrapper_class`` wraps each env over its
+    Monitor (the Monitor records the env's own rewards)."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -158,7 +160,7 @@ def make_training_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict | No
         raise ValueError(f"vec={vec!r} is invalid: must be one of {list(VEC_ENVS)}")
     cls = DummyVecEnv if vec == "dummy" else SubprocVecEnv
     return make_vec_env(partial(_make_env, env_id), n_envs=n_envs, seed=seed, env_kwargs=env_kwargs or {},
-                        vec_env_cls=cls, monitor_dir=monitor_dir,
+                        vec_env_cls=cls, monitor_dir=monitor_dir, wrapper_class=wrapper_class,
                         monitor_kwargs={"override_existing": not append_monitor})
 
 
@@ -286,6 +288,8 @@ def _callbacks(model_ref: dict[str, Any], cfg: dict[str, Any], run_dir: Path, pr
                    "mean_safety_incidents": s["mean_safety_incidents"],
                    "incident_fraction": s["incident_fraction"], "mean_months": s["mean_months"],
                    "mean_comfort_exceedances": s["mean_comfort_exceedances"],
+                   "lagrange_multiplier": (model_ref["lagrangian"].multiplier if "lagrangian" in model_ref
+                                           else math.nan),
                    "wall_time_s": time.perf_counter() - t0}
             for old in self.curve:          # rows of a resumed run's eval.csv without a column: nan
                 for c in _EVAL_COLUMNS:
@@ -455,7 +459,7 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
           vec: str = "dummy", progress: bool = True, tensorboard: bool = True,
           torch_threads: int | None = None, pretrain: str | None = None, pretrain_episodes: int = 200,
           pretrain_epochs: int = 20, pretrain_seed: int = 200_000, pretrain_dagger: int = 0,
-          init_from: str | os.PathLike | None = None) -> TrainResult:
+          init_from: str | os.PathLike | None = None, cost_limit: float | None = None) -> TrainResult:
     """Train ``algo`` on ``env_id`` for ``timesteps`` env steps in total (None: the file's
     ``n_timesteps``); see the module docstring for the files written to ``out_dir``.
 
@@ -475,6 +479,10 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     The rollouts store the action the env carried out (``info["action_executed"]``) with its
     log-probability in place of a sampled one the env overrode (:mod:`agents.executed_actions`);
     ``executed_actions: false`` in the hyperparameters keeps the sampled ones.
+    ``cost_limit`` (or a ``lagrangian: {cost_limit, multiplier_lr, initial_multiplier}`` block in
+    the hyperparameters) trains PPO-Lagrangian (:mod:`agents.lagrangian`): a budget of incidents
+    per episode, the multiplier learnt after every rollout, logged in ``eval.csv`` and
+    ``lagrangian.json``.
     """
     import gymnasium as gym
     import torch
@@ -524,6 +532,11 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     warmup = hp.get("critic_warmup_steps", 0)
     if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
         raise ValueError(f"critic_warmup_steps={warmup!r} is invalid: must be an integer >= 0 (env steps)")
+    if cost_limit is not None:
+        hp["lagrangian"] = {**(hp.get("lagrangian") or {}), "cost_limit": cost_limit}
+    from .lagrangian import LagrangianCallback, LagrangianReward, lagrangian_config
+
+    lag = lagrangian_config(hp.get("lagrangian"))
     executed = hp.get("executed_actions", True)
     if not isinstance(executed, bool):
         raise ValueError(f"executed_actions={executed!r} is invalid: must be true (learn from the action the env "
@@ -532,7 +545,7 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     cfg = {"algo": algo, "env_id": env_id, "env_kwargs": dict(env_kwargs or {}), "seed": seed, "n_envs": n_envs,
            "timesteps": timesteps, "hyperparameters": hp, "eval_freq": eval_freq, "eval_episodes": eval_episodes,
            "eval_seed": eval_seed, "checkpoint_freq": checkpoint_freq, "keep_checkpoints": keep_checkpoints,
-           "vec": vec, "critic_warmup_steps": warmup, "executed_actions": executed}
+           "vec": vec, "critic_warmup_steps": warmup, "executed_actions": executed, "lagrangian": lag}
     if init_from is not None:
         if pretrain is not None:
             raise ValueError("init_from and pretrain are exclusive: start from a saved policy or clone one")
@@ -573,7 +586,7 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         from stable_baselines3 import PPO as Algo
     (run_dir / "monitor").mkdir(exist_ok=True)
     venv = make_training_env(env_id, n_envs, seed, cfg["env_kwargs"], vec, str(run_dir / "monitor"),
-                             append_monitor=resume)
+                             append_monitor=resume, wrapper_class=LagrangianReward if lag else None)
     tb = str(run_dir / "tb") if tensorboard else None
     if tb is not None:
         try:
@@ -624,13 +637,19 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
                 _atomic_write_bytes(run_dir / "run.json", (json.dumps(cfg, indent=1, default=str) + "\n").encode())
         ref: dict[str, Any] = {}
         cb = _callbacks(ref, cfg, run_dir, progress)
-        learn_cb: Any = cb
+        extra: list[Any] = []
         if executed:
-            from stable_baselines3.common.callbacks import CallbackList
-
             from .executed_actions import ExecutedActionCallback
 
-            learn_cb = CallbackList([ExecutedActionCallback(), cb])
+            extra.append(ExecutedActionCallback())
+        if lag:
+            ref["lagrangian"] = LagrangianCallback(run_dir=run_dir, **lag)
+            extra.append(ref["lagrangian"])
+        learn_cb: Any = cb
+        if extra:
+            from stable_baselines3.common.callbacks import CallbackList
+
+            learn_cb = CallbackList([*extra, cb])
         remaining = timesteps - int(model.num_timesteps)
         t0 = time.perf_counter()
         start_steps = int(model.num_timesteps)
@@ -647,6 +666,8 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
         wall = time.perf_counter() - t0
         save_checkpoint(model, run_dir, keep_checkpoints)
         training = {"timesteps": int(model.num_timesteps), "seed": seed, "n_envs": n_envs}
+        if lag:
+            training["lagrangian"] = {**lag, "multiplier": ref["lagrangian"].multiplier}
         if "init_from_lineage" in cfg:
             training["init_from"] = cfg["init_from_lineage"]
         if not cb.curve or cb.curve[-1]["timesteps"] != model.num_timesteps:

@@ -28,6 +28,13 @@ def _train(tmp_path, steps, resume=False, **kw):
     return train("maskable-ppo", SMALL, steps, 0, tmp_path / "run", resume=resume, **args)
 
 
+def _same_rows(a, b):
+    """Rows equal value for value, NaN equal to NaN (a plain run's lagrange_multiplier)."""
+    return len(a) == len(b) and all(
+        r.keys() == q.keys() and all(r[k] == q[k] or (np.isnan(r[k]) and np.isnan(q[k])) for k in r)
+        for r, q in zip(a, b))
+
+
 def test_run_checkpoints_resumes_and_evaluates(tmp_path):
     r1 = _train(tmp_path, 1000)
     assert r1.timesteps == 1000  # 5 rollouts of 100 x 2
@@ -38,7 +45,7 @@ def test_run_checkpoints_resumes_and_evaluates(tmp_path):
     r2 = _train(tmp_path, 2000, resume=True)
     assert r2.timesteps == 2000
     curve2 = read_learning_curve(r2.run_dir)
-    assert curve2[:2] == curve1 and curve2[-1]["timesteps"] == 2000.0 and len(curve2) >= 3
+    assert _same_rows(curve2[:2], curve1) and curve2[-1]["timesteps"] == 2000.0 and len(curve2) >= 3
     assert latest_checkpoint(r2.run_dir)[2] == 2000
     # the final policy loads without pickle and evaluates on fixed seeds like any policy
     policy = load_policy(r2.policy_path)

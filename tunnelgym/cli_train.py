@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
-from .cli_types import nonneg_int, pos_int
+from .cli_types import add_executor_args, check_executor_args, nonneg_int, pos_int
 from .json_output import json_safe
 
 TRAIN_HELP = "train a PPO or MaskablePPO maintenance policy (checkpoints, --resume, tensorboard)"
@@ -25,13 +26,23 @@ TRAIN_DESCRIPTION = (
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--algo", required=True, choices=("ppo", "maskable-ppo"), help="algorithm")
+    p.add_argument("--algo", required=True, choices=("ppo", "maskable-ppo", "ppo-lagrangian",
+                                                     "maskable-ppo-lagrangian"),
+                   help="algorithm; the -lagrangian ones keep the incidents per episode under --cost-limit "
+                        "with a learnt Lagrange multiplier (its curve in eval.csv and lagrangian.json)")
+    p.add_argument("--cost-limit", type=float, default=None, metavar="C",
+                   help="with a -lagrangian algorithm: the budget of incidents per episode (>= 0)")
     p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v1", metavar="ID",
                    help="environment id (default: %(default)s)")
     p.add_argument("--timesteps", type=pos_int, default=None, metavar="N",
                    help="total env steps (default: n_timesteps of the hyperparameter entry; rounded up "
                         "to whole rollouts of n_steps x n_envs)")
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S", help="training seed (default: 0)")
+    p.add_argument("--seeds", default=None, metavar="LIST",
+                   help="train one run per seed instead (e.g. 0-4 or 0,2,5-7), each in --out/seed-<k>, "
+                        "resumed where it stopped, on --workers local processes or --dask; writes "
+                        "--out/seeds.json (final evaluation cost per seed, mean and CI) and "
+                        "--out/learning_curves.png")
     p.add_argument("--n-envs", type=pos_int, default=None, metavar="K",
                    help="vectorised envs (default: n_envs of the hyperparameter entry, 8)")
     p.add_argument("--out", required=True, metavar="DIR", help="run directory")
@@ -66,9 +77,71 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
                    help="DummyVecEnv (one process) or SubprocVecEnv (default: %(default)s)")
     p.add_argument("--torch-threads", type=pos_int, default=None, metavar="N",
                    help="torch intra-op threads (default: torch's)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-tensorboard", action="store_true", help="no tensorboard logs")
     p.add_argument("--json", action="store_true", help="print one JSON object at the end")
+    add_executor_args(p.add_argument_group("where the runs train (--workers and --dask with --seeds)"),
+                      "seeds' runs", workers_note="at most one per seed")
+
+
+def _algo_of(args: argparse.Namespace) -> str:
+    """The training algorithm of ``--algo`` (a -lagrangian name trains its base algorithm with
+    ``--cost-limit``, which it needs and no other algorithm takes)."""
+    lagrangian = args.algo.endswith("-lagrangian")
+    if lagrangian and args.cost_limit is None:
+        raise ValueError(f"--algo {args.algo} needs --cost-limit C (incidents per episode)")
+    if not lagrangian and args.cost_limit is not None:
+        raise ValueError(f"--cost-limit is for --algo ppo-lagrangian or maskable-ppo-lagrangian, not {args.algo}")
+    if args.cost_limit is not None and not args.cost_limit >= 0:
+        raise ValueError(f"--cost-limit {args.cost_limit!r} is out of range: must be >= 0 (incidents per episode)")
+    return args.algo.removesuffix("-lagrangian")
+
+
+def _train_kwargs(args: argparse.Namespace, env_kwargs: dict) -> dict:
+    """The keyword arguments of :func:`agents.training.train` that the options set (all but the
+    algorithm, env, timesteps, seed, output and resume)."""
+    return dict(cost_limit=args.cost_limit, n_envs=args.n_envs, hyperparams=args.hyperparams, env_kwargs=env_kwargs,
+                eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
+                checkpoint_freq=args.checkpoint_freq, vec=args.vec, tensorboard=not args.no_tensorboard,
+                torch_threads=args.torch_threads, pretrain=args.pretrain,
+                pretrain_episodes=args.pretrain_episodes, pretrain_epochs=args.pretrain_epochs,
+                pretrain_dagger=args.pretrain_dagger, init_from=args.init_from)
+
+
+def run_train_seeds(args: argparse.Namespace, env_kwargs: dict) -> int:
+    """``train --seeds LIST``: one run per seed (:func:`agents.training_seeds.train_seeds`)."""
+    from agents.training_seeds import parse_seeds, train_seeds, write_summary
+    from solver.sweeps.parallel import default_workers, make_executor
+
+    seeds = parse_seeds(args.seeds)
+    check_executor_args(args)
+    workers = min(args.workers if args.workers is not None else default_workers(), len(seeds))
+    if args.resume:
+        raise ValueError("--resume is implied with --seeds: every seed's run continues where it stopped")
+    kw = _train_kwargs(args, env_kwargs)
+    if kw["torch_threads"] is None:
+        kw["torch_threads"] = 1
+    try:
+        with make_executor(workers, args.dask, mp_context="spawn") as ex:
+            records = train_seeds(_algo_of(args), args.env, seeds, args.out, executor=ex,
+                                  timesteps=args.timesteps, **kw)
+    except KeyboardInterrupt:
+        write_summary(args.out)
+        print(f"tunnelgym: interrupted: every run keeps its checkpoints in {args.out}/seed-<k>; the same "
+              f"command continues them", file=sys.stderr)
+        raise
+    summary = json.loads((Path(args.out) / "seeds.json").read_text())
+    out = {"out": str(args.out), "runs": records, "summary": summary}
+    if args.json:
+        print(json.dumps(json_safe(out)))
+        return 0
+    for r in summary["runs"]:
+        sys.stdout.write(f"seed {r['seed']:>3}  {r['timesteps']:>9} steps  final mean cost {r['final_mean_cost']:.4g}"
+                         f"  best {r['best_mean_cost']:.4g}  ({r['run_dir']})\n")
+    if "ci_low" in summary:
+        sys.stdout.write(f"mean final cost over {summary['n_runs']} seeds {summary['mean_final_cost']:.4g}, "
+                         f"95 % CI [{summary['ci_low']:.4g}, {summary['ci_high']:.4g}] (t interval over seeds)\n")
+    sys.stdout.write(f"written: {args.out}/seeds.json, {args.out}/learning_curves.png\n")
+    return 0
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -79,15 +152,15 @@ def run_train(args: argparse.Namespace) -> int:
         kw["horizon_months"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
+    if args.seeds is not None:
+        try:
+            return run_train_seeds(args, kw)
+        except TrainingDivergedError as exc:
+            print(f"tunnelgym: error: {exc}", file=sys.stderr)
+            return 3
     try:
-        r = train(args.algo, args.env, args.timesteps, args.seed, args.out, n_envs=args.n_envs,
-                  resume=args.resume, hyperparams=args.hyperparams, env_kwargs=kw,
-                  eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, eval_seed=args.eval_seed,
-                  checkpoint_freq=args.checkpoint_freq, vec=args.vec, progress=not args.no_progress,
-                  tensorboard=not args.no_tensorboard, torch_threads=args.torch_threads,
-                  pretrain=args.pretrain, pretrain_episodes=args.pretrain_episodes,
-                  pretrain_epochs=args.pretrain_epochs, pretrain_dagger=args.pretrain_dagger,
-                  init_from=args.init_from)
+        r = train(_algo_of(args), args.env, args.timesteps, args.seed, args.out, resume=args.resume,
+                  progress=not args.no_progress, **_train_kwargs(args, kw))
     except KeyboardInterrupt:
         print(f"tunnelgym: checkpoint written to {args.out}/checkpoints; continue with the same command "
               f"and --resume", file=sys.stderr)
