@@ -38,6 +38,9 @@ from agents.policy_spec import policy_spec  # noqa: E402
 from agents.training import load_hyperparameters, make_training_env, train  # noqa: E402
 from solver.sweeps.parallel import default_workers, make_executor  # noqa: E402
 
+#: the budget of the Lagrangian rows (incidents per episode; the throughput does not depend on it)
+LAGRANGIAN_COST_LIMIT = 0.1
+
 
 def _load() -> float:
     return os.getloadavg()[0]
@@ -109,15 +112,17 @@ def _split_targets() -> list[tuple[type, str, str]]:
             (VecNormalize, "step_wait", "vecnormalize")]
 
 
-def bench_training(algo: str, env_id: str, n_envs: int, timesteps: int, vec: str) -> tuple[float, dict, float]:
-    """(env steps/s, {part: share of learn's wall time}, load) of a short training run."""
+def bench_training(algo: str, env_id: str, n_envs: int, timesteps: int, vec: str,
+                   cost_limit: float | None = None) -> tuple[float, dict, float]:
+    """(env steps/s, {part: share of learn's wall time}, load) of a short training run
+    (``cost_limit``: the Lagrangian variant with that budget of incidents per episode)."""
     hp = load_hyperparameters(algo, env_id)
     d = tempfile.mkdtemp(prefix="bench_train_")
     timers = _Timers()
     load = _load()
     try:
         with timers.patched(_split_targets()):
-            r = train(algo, env_id, timesteps, 0, d, n_envs=n_envs, hyperparams=hp, eval_freq=0,
+            r = train(algo, env_id, timesteps, 0, d, n_envs=n_envs, hyperparams=hp, eval_freq=0, cost_limit=cost_limit,
                       eval_episodes=1, checkpoint_freq=10 ** 9, vec=vec, progress=False,
                       tensorboard=False, torch_threads=1)
     finally:
@@ -223,13 +228,15 @@ def main() -> None:
               "| VecNormalize | policy forward | masks | rollout rest | update forward | update backward + step "
               "| other |")
         print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-        for algo in ("ppo", "maskable-ppo"):
-            for vec in ("dummy", "subproc"):
-                sps, parts, load = bench_training(algo, args.env, args.n_envs, args.timesteps, vec)
-                shares = " | ".join(f"{100 * parts[k]:.0f} %" for k in (
-                    "env", "vecnormalize", "forward", "masks", "rollout_other", "update_forward",
-                    "update_backward", "other"))
-                print(f"| {algo} | {vec} | {sps:.0f} | {sps / base:.2f} | {load:.1f} | {shares} |")
+        runs = [(algo, vec, None) for algo in ("ppo", "maskable-ppo") for vec in ("dummy", "subproc")]
+        runs += [(algo, "dummy", LAGRANGIAN_COST_LIMIT) for algo in ("ppo", "maskable-ppo")]
+        for algo, vec, cost_limit in runs:
+            sps, parts, load = bench_training(algo, args.env, args.n_envs, args.timesteps, vec, cost_limit)
+            name = algo if cost_limit is None else f"{algo}-lagrangian (cost limit {cost_limit:g})"
+            shares = " | ".join(f"{100 * parts[k]:.0f} %" for k in (
+                "env", "vecnormalize", "forward", "masks", "rollout_other", "update_forward",
+                "update_backward", "other"))
+            print(f"| {name} | {vec} | {sps:.0f} | {sps / base:.2f} | {load:.1f} | {shares} |")
     if args.only != "training":
         print(f"\nHeuristic evaluation (threshold-maintenance) on `{args.eval_env}`, 120-month episodes "
               f"(baseline: the env alone, the same episodes' actions replayed on the bare env):\n")
