@@ -8,8 +8,14 @@ One row per :class:`agents.optimise.OptimisationResult` file: the heuristic, the
 episodes per trial, the tuned parameters' mean cost per episode on the tuning seeds and on the
 validation seeds (each with its 95 % bootstrap CI), whether the validation mean lies within the
 tuning CI (the test of a search that fitted its own episodes), the optimism validation - tuning
-mean, the defaults' validation cost and
-the paired difference tuned - defaults on the validation seeds (95 % CI).
+mean, the defaults' validation cost, the paired difference tuned - defaults on the validation
+seeds (95 % CI) and the optimism of that gain,
+
+    (V_tuned - V_defaults) - (T_tuned - T_defaults),
+
+the validation gain less the tuning gain: the same comparison on both seed sets, so the sets'
+own difference of difficulty (which moves the defaults' cost as much as the tuned one's) drops
+out and what is left is the search's fit to its own episodes.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ __all__ = ["tuning_rows", "tuning_markdown", "main"]
 
 HEADER = ("| file | heuristic | env | trials x episodes | tuning cost [95 % CI] | validation cost [95 % CI] "
           "| within | validation - tuning | defaults, validation | tuned - defaults, validation [95 % CI] "
-          "| validation incidents |")
+          "| tuned - defaults, tuning | optimism of the gain | validation incidents |")
 
 
 def _ci(mean: float | None, lo: float | None, hi: float | None) -> str:
@@ -56,6 +62,7 @@ def tuning_markdown(paths: Sequence[str | os.PathLike]) -> str:
         r = row["result"]
         t, v, d = r.tuning["best"], r.validation["best"], r.validation["difference"]["cost"]
         within = r.validation_within_tuning_ci
+        gain_t = t["mean_cost"] - r.tuning["default"]["mean_cost"]
         lines.append(
             f"| {row['file']} | {r.heuristic} | {r.env_id.removeprefix('tunnelgym/')} | {r.n_trials} x {r.n_episodes} "
             f"| {_ci(t['mean_cost'], t['ci_low'], t['ci_high'])} "
@@ -64,6 +71,7 @@ def tuning_markdown(paths: Sequence[str | os.PathLike]) -> str:
             f"| {v['mean_cost'] - t['mean_cost']:+.4g} "
             f"| {_ci(r.validation['default']['mean_cost'], None, None)} "
             f"| {_ci(d['mean'], d['ci_low'], d['ci_high'])} "
+            f"| {gain_t:.4g} | {d['mean'] - gain_t:+.4g} "
             f"| {v['mean_safety_incidents']:.3g} |")
     return "\n".join(lines) + "\n"
 

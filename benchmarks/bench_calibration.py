@@ -66,7 +66,7 @@ def bench_calibration(workers: int, quick: bool) -> dict:
     load0 = _load()
     t0 = time.perf_counter()
     r = calibrate(target, [KZ, CZ], {KZ: (1e5, 1e6), CZ: (5e3, 1.5e5)}, workers=workers,
-                  progress=True)
+                  progress=True, use_cache=False)  # timed: every evaluation computed
     wall = time.perf_counter() - t0
     out = {"target": what, "cells": len(target.cells), "workers": workers,
            "wall_s": wall, "fit_s": r.wall_fit_s, "confirm_s": r.wall_confirm_s,
@@ -105,7 +105,8 @@ def bench_sobol(workers: int, samples: int, quick: bool) -> dict:
     load0 = _load()
     t0 = time.perf_counter()
     r = run_sensitivity(model, variables, "sobol", samples, workers=workers, progress=True,
-                        initializer=warm_worker, initargs=(base, "fast"))
+                        initializer=warm_worker, initargs=(base, "fast"),
+                        use_cache=False)  # timed: every sample evaluated
     wall = time.perf_counter() - t0
     ind = r.indices
     out = {"grid": f"{len(speeds)} x {len(waves)}", "variables": list(SOBOL_VARS),

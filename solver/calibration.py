@@ -23,6 +23,19 @@
   the target does not depend on it (its Jacobian column is ~0) and as *unidentifiable* when it
   enters a null direction of J together with others (e.g. more parameters than data).
 
+Every model evaluation is kept in the per-cell on-disk result cache
+(:mod:`solver.sweeps.result_cache`, namespace :data:`CACHE_NAMESPACE`) the moment it returns,
+through the sweeps' cell driver :func:`solver.sweeps.driver.run_cells`: a fast-model prediction
+of every item at one parameter point, or one item's full-solver value at one point (fit in
+``mode="full"`` and the confirmation). A key holds every input of the result: the full parameter
+set, the mode, the tolerance and depth range, a sha256 of the target (every item's inputs and
+value, not its file name), the start depth of a full-solver item, and the solver's source
+fingerprint. The optimiser is deterministic and a cached value is read back exactly (JSON floats
+round-trip), so a fit run again (after Ctrl-C, a crash, or to re-plot) requests the same points,
+takes them from the cache and gives the same result bit for bit; an interrupted fit raises
+:class:`solver.sweeps.driver.SweepInterrupted` saying how many evaluations the cache keeps.
+Within one run an in-memory cache (by ``x``) avoids asking twice.
+
 The fitted set is written by :func:`write_fitted` as a complete parameter YAML (the
 ``--params`` format of the CLI), with the fit summarised in comment lines.
 """
@@ -30,10 +43,12 @@ The fitted set is written by :func:`write_fitted` as a complete parameter YAML (
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import os
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 import yaml
@@ -42,8 +57,10 @@ from scipy.optimize import least_squares
 from . import param_space as ps
 from .atomic_io import atomic_write_text
 from .params import ModelParams, params_to_dict
-from .sweeps.parallel import default_workers, executor_kind, make_executor, run_tasks, warm_worker
-from .target_model import Prediction, TargetModel, run_item
+from .sweeps.driver import SweepInterrupted, run_cells
+from .sweeps.parallel import InProcessExecutor, default_workers, executor_kind, make_executor, warm_worker
+from .sweeps.result_cache import ResultCache
+from .target_model import ItemTask, Prediction, TargetModel, run_item
 from .targets import Target, ThresholdTarget
 
 if TYPE_CHECKING:
@@ -51,7 +68,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FitQuality", "ParameterEstimate", "CalibrationResult", "calibrate",
            "fit_quality", "residual_vector", "write_fitted", "prepare_fit",
-           "CORRELATION_WARNING", "Z95"]
+           "CORRELATION_WARNING", "Z95", "CACHE_NAMESPACE"]
 
 Z95 = 1.959964
 #: |correlation| from which two fitted parameters are reported as indistinguishable
@@ -59,6 +76,12 @@ CORRELATION_WARNING = 0.95
 #: residual of an item the model could not evaluate (full solver diverged): a factor e^5
 _FAILED_RESIDUAL = 5.0
 _DIFF_STEP = {"fast": 1e-3, "full": 2e-2}
+#: namespace of the calibration's model evaluations in the on-disk result cache
+CACHE_NAMESPACE = "calibration-v1"
+#: what one cached task is, in the message of an interrupted fit
+_POINT_UNIT = "model evaluations"
+_ITEM_UNIT = "full-solver item runs"
+_CONFIRM_UNIT = "full-solver confirmation runs"
 
 
 # ----------------------------------------------------------------------------- fit quality
@@ -194,6 +217,11 @@ class CalibrationResult:
     n_confirm_simulations: int
     executor: str
     cap_m: float
+    #: tasks of this run (parameter points of the fast model, full-solver items) taken from the
+    #: on-disk result cache, of ``cache_tasks``; ``cache_root``: its directory (None: disabled)
+    cache_hits: int = 0
+    cache_tasks: int = 0
+    cache_root: str | None = None
 
     @property
     def names(self) -> list[str]:
@@ -223,6 +251,8 @@ class CalibrationResult:
             "wall_time_s": {"fit": self.wall_fit_s, "confirm": self.wall_confirm_s},
             "confirm_simulations": self.n_confirm_simulations,
             "executor": self.executor,
+            "result_cache": {"hits": self.cache_hits, "tasks": self.cache_tasks,
+                             "directory": self.cache_root},
         }
         if isinstance(self.target, ThresholdTarget):
             out["tables"] = {"target": self.target.summary(),
@@ -253,6 +283,11 @@ class CalibrationResult:
                  f"{self.executor})" + ("" if self.confirmed is None else
                                        f"; full-solver confirmation {self.wall_confirm_s:.1f} s, "
                                        f"{self.n_confirm_simulations} simulation(s)"))
+        if self.cache_root is None:
+            L.append("Result cache: disabled (every evaluation computed)")
+        else:
+            L.append(f"Result cache: {self.cache_hits} of {self.cache_tasks} evaluation(s) read back "
+                     f"from {self.cache_root}, the others computed and stored")
         for w in self.warnings:
             L.append(f"WARNING: {w}")
         return "\n".join(L)
@@ -329,8 +364,17 @@ def _table(rows: list[list[str]], title: str) -> str:
 # ----------------------------------------------------------------------------- the fit
 @dataclass(frozen=True)
 class _PointTask:
+    """The fast model's values of every target item at one parameter set (one cell of
+    :func:`solver.sweeps.driver.run_cells`)."""
+
     model: TargetModel
     params: ModelParams
+
+    def cache_payload(self) -> dict[str, Any]:
+        """Every input of the prediction: the model's (mode, target, depth range, tolerance) and
+        the full parameter set (the solver fingerprint is added by the cache)."""
+        return {"kind": "calibration-point", "model": self.model.cache_payload(),
+                "params": params_to_dict(self.params)}
 
     def cost(self) -> float:
         return 1.0
@@ -338,6 +382,35 @@ class _PointTask:
 
 def _predict_point(task: _PointTask) -> Prediction:
     return task.model.predict_fast(task.params)
+
+
+def _prediction_to_dict(pred: Prediction) -> dict[str, Any]:
+    """A prediction as cached JSON (floats exact; NaN and infinities as the cache spells them)."""
+    return {"values": [float(v) for v in pred.values],
+            "contact_loss": [bool(b) for b in pred.contact_loss],
+            "n_simulations": int(pred.n_simulations), "notes": [str(n) for n in pred.notes]}
+
+
+def _prediction_from_dict(d: dict[str, Any], n_items: int) -> Prediction:
+    """Inverse of :func:`_prediction_to_dict` (ValueError if it is not ``n_items`` values)."""
+    vals = np.array([float(v) for v in d["values"]], float)
+    lost = np.array([bool(b) for b in d["contact_loss"]], bool)
+    if vals.shape != (n_items,) or lost.shape != (n_items,):
+        raise ValueError(f"cached prediction has {vals.size} value(s), expected {n_items}")
+    return Prediction(vals, lost, int(d["n_simulations"]), [str(n) for n in d["notes"]])
+
+
+def _item_to_dict(result: tuple[float, bool, int, list[str]]) -> dict[str, Any]:
+    """A :func:`solver.target_model.run_item` result as cached JSON."""
+    value, lost, n_sims, notes = result
+    return {"value": float(value), "contact_lost": bool(lost), "n_simulations": int(n_sims),
+            "notes": [str(n) for n in notes]}
+
+
+def _item_from_dict(d: dict[str, Any]) -> tuple[float, bool, int, list[str]]:
+    """Inverse of :func:`_item_to_dict`."""
+    return (float(d["value"]), bool(d["contact_lost"]), int(d["n_simulations"]),
+            [str(n) for n in d["notes"]])
 
 
 @dataclass(frozen=True)
@@ -381,17 +454,31 @@ def prepare_fit(params: ModelParams, fit: Sequence[str],
 
 
 class _Objective:
-    """Residuals in x = ln(p / p0); caches the evaluations; batches Jacobian columns."""
+    """Residuals in x = ln(p / p0); batches Jacobian columns; keeps every evaluation.
+
+    An evaluation is looked up in the in-memory cache (by ``x``), then in the on-disk result
+    cache ``store`` (by its inputs); the missing ones run on ``executor`` through
+    :func:`solver.sweeps.driver.run_cells`, stored as each returns. A single fast-model point
+    runs in this process (it fills the model's unit-depth profiles); before the first batch of
+    fast points that goes to worker processes, the model predicts the start point here, so that
+    the profiles travel with the tasks. ``requested`` records the cache key of every task of the
+    run by kind, for :meth:`interrupted`.
+    """
 
     def __init__(self, model: TargetModel, base: ModelParams, setup: FitSetup, executor: cf.Executor,
-                 progress: bool):
+                 progress: bool, store: ResultCache):
         self.model = model
         self.base = base
         self.setup = setup
         self.executor = executor
         self.progress = progress
+        self.store = store
         self.cache: dict[bytes, np.ndarray] = {}
         self.n_eval = 0
+        self.cache_hits = 0
+        self.cache_tasks = 0
+        self.requested: dict[str, dict[str, None]] = {}
+        self._warm = False
         self.step = _DIFF_STEP[model.mode]
         self.lb = np.log(np.array(setup.low) / np.array(setup.start))
         self.ub = np.log(np.array(setup.high) / np.array(setup.start))
@@ -400,32 +487,67 @@ class _Objective:
         vals = {n: p0 * math.exp(xi) for n, p0, xi in zip(self.setup.names, self.setup.start, x)}
         return ps.with_values(self.base, vals)
 
+    def run(self, fn: Callable[[Any], Any], tasks: list, unit: str, to_dict: Callable[[Any], Any],
+            from_dict: Callable[[Any], Any], *, progress: bool = False, desc: str | None = None,
+            executor: cf.Executor | None = None, fast_points: bool = False) -> list:
+        """``[fn(t) for t in tasks]`` through the on-disk cache (see the class docstring);
+        ``unit``: what a task is (the interruption's message); ``fast_points``: the tasks carry
+        this process's fast model (warm it before any of them goes to a worker)."""
+        keys = [self.store.key_for(t.cache_payload()) for t in tasks]
+        self.requested.setdefault(unit, {}).update(dict.fromkeys(keys))
+        ex = executor if executor is not None else self.executor
+        if (fast_points and not self._warm and not isinstance(ex, InProcessExecutor)
+                and any(self.store.get_json(k) is None for k in keys)):
+            self.model.predict_fast(self.base)  # the profiles the tasks carry to the workers
+            self._warm = True
+        out, n_hit, _ = run_cells(fn, tasks, cache=self.store, to_dict=to_dict, from_dict=from_dict,
+                                  executor=ex, progress=progress, desc=desc, unit=unit)
+        self.cache_hits += n_hit
+        self.cache_tasks += len(tasks)
+        return out
+
     def values(self, xs: list[np.ndarray]) -> list[np.ndarray]:
         keys = [np.asarray(x, float).tobytes() for x in xs]
-        todo = [i for i, k in enumerate(keys) if k not in self.cache]
+        todo = [i for i, k in enumerate(keys) if k not in self.cache and k not in keys[:i]]
         if todo:
             plist = [self.params(xs[i]) for i in todo]
             if self.model.mode == "fast":
-                if len(todo) == 1:
-                    preds = [self.model.predict_fast(plist[0])]
-                else:
-                    preds = run_tasks(_predict_point, [_PointTask(self.model, p) for p in plist],
-                                      self.executor, progress=False)
+                tasks = [_PointTask(self.model, p) for p in plist]
+                preds = self.run(_predict_point, tasks, _POINT_UNIT, _prediction_to_dict,
+                                 functools.partial(_prediction_from_dict, n_items=self.model.n_items),
+                                 executor=InProcessExecutor() if len(tasks) == 1 else None,
+                                 fast_points=True)
             else:
-                tasks, owners = [], []
+                items: list[ItemTask] = []
+                owners: list[int] = []
                 for j, p in enumerate(plist):
                     ts = self.model.item_tasks(p)
-                    tasks += ts
+                    items += ts
                     owners += [j] * len(ts)
-                out = run_tasks(run_item, tasks, self.executor, progress=self.progress,
-                                desc="full-solver items")
-                preds = []
-                for j in range(len(plist)):
-                    preds.append(TargetModel.assemble([o for o, w in zip(out, owners) if w == j]))
+                out = self.run(run_item, items, _ITEM_UNIT, _item_to_dict, _item_from_dict,
+                               progress=self.progress, desc="full-solver items")
+                preds = [TargetModel.assemble([o for o, w in zip(out, owners) if w == j])
+                         for j in range(len(plist))]
             for i, pr in zip(todo, preds):
                 self.cache[keys[i]] = pr.values
             self.n_eval += len(todo)
         return [self.cache[k] for k in keys]
+
+    def interrupted(self) -> SweepInterrupted:
+        """The interruption to raise: how many of the tasks requested so far the cache keeps."""
+        counts = []
+        n_kept = n_all = 0
+        for unit, keys in self.requested.items():
+            kept = sum(self.store.path(k, ".json").is_file() for k in keys) if self.store.enabled else 0
+            counts.append(f"{kept} of the {len(keys)} {unit}")
+            n_kept += kept
+            n_all += len(keys)
+        units = " and ".join(self.requested) or _POINT_UNIT
+        return SweepInterrupted(
+            n_kept, n_all, self.store.root if self.store.enabled else None, units,
+            counts=(" and ".join(counts) or f"0 of the 0 {_POINT_UNIT}") + " requested so far",
+            resume="the fit requests the same points again (the optimiser is deterministic) and "
+                   "computes only those not kept")
 
     def residuals_of(self, vals: np.ndarray) -> np.ndarray:
         return residual_vector(self.model.target, vals, self.model.max_depth_m)
@@ -546,25 +668,31 @@ def calibrate(target: Target, fit: Sequence[str],
               params: ModelParams | None = None, mode: str = "fast", confirm: bool = True,
               tol_m: float = 1e-3, max_nfev: int = 60, executor: Any = None,
               workers: int | None = None, dask_address: Any = None,
-              progress: bool = False) -> CalibrationResult:
+              progress: bool = False, use_cache: bool = True,
+              cache_dir: str | os.PathLike | None = None) -> CalibrationResult:
     """Fit ``fit`` (dotted names) to ``target`` starting from ``params`` (default: the
     defaults); see the module docstring. ``executor``: an existing Executor (not shut down),
-    else one from :func:`solver.sweeps.parallel.make_executor` (``workers``, ``dask_address``)."""
+    else one from :func:`solver.sweeps.parallel.make_executor` (``workers``, ``dask_address``).
+    ``use_cache``, ``cache_dir``: the on-disk result cache of the model evaluations (default
+    ``$TUNNELGYM_CACHE_DIR`` or ``~/.cache/tunnelgym``). Interrupted (KeyboardInterrupt), raises
+    :class:`solver.sweeps.driver.SweepInterrupted` saying how many evaluations the cache keeps."""
     base = params if params is not None else ModelParams()
     setup = prepare_fit(base, fit, bounds)
     model = TargetModel(target, mode, tol_m=tol_m)
     _, tv, _ = _items(target)
     n_values = int(np.sum(~np.isnan(tv)))
-    first = model.predict_fast(base) if model.mode == "fast" else None  # fills the profile
-    # cache that the tasks carry along
+    store = ResultCache(cache_dir, CACHE_NAMESPACE, enabled=use_cache)
 
     def run(ex: cf.Executor) -> CalibrationResult:
+        obj = _Objective(model, base, setup, ex, progress, store)
+        try:
+            return fit_with(obj, ex)
+        except KeyboardInterrupt:  # (a SweepInterrupted of one batch, too): the whole run's count
+            raise obj.interrupted() from None
+
+    def fit_with(obj: _Objective, ex: cf.Executor) -> CalibrationResult:
         t0 = time.perf_counter()
-        obj = _Objective(model, base, setup, ex, progress)
         x0 = np.zeros(len(setup.names))
-        if first is not None:
-            obj.cache[x0.tobytes()] = first.values
-            obj.n_eval += 1
         before_vals = obj.values([x0])[0]
         res = least_squares(obj.fun, x0, jac=obj.jac, bounds=(obj.lb, obj.ub), method="trf",
                             x_scale=1.0, max_nfev=max_nfev)
@@ -585,13 +713,9 @@ def calibrate(target: Target, fit: Sequence[str],
             t1 = time.perf_counter()
             full = TargetModel(target, "full", tol_m=tol_m, max_depth_m=model.max_depth_m)
             start = after_vals if isinstance(target, ThresholdTarget) else None
-            tasks = full.item_tasks(fitted, start)
-            order = sorted(range(len(tasks)), key=lambda i: -tasks[i].cost())
-            out = run_tasks(run_item, [tasks[i] for i in order], ex, progress=progress,
-                            desc="full-solver confirmation")
-            results: list[Any] = [None] * len(tasks)
-            for i, o in zip(order, out):
-                results[i] = o
+            results = obj.run(run_item, full.item_tasks(fitted, start), _CONFIRM_UNIT,
+                              _item_to_dict, _item_from_dict, progress=progress,
+                              desc="full-solver confirmation")
             pred = TargetModel.assemble(results)
             confirmed = fit_quality(target, pred.values, cap)
             n_sims = pred.n_simulations
@@ -604,7 +728,8 @@ def calibrate(target: Target, fit: Sequence[str],
             n_evaluations=obj.n_eval, n_iterations=int(getattr(res, "njev", 0) or 0),
             success=bool(res.success), message=str(res.message), wall_fit_s=wall_fit,
             wall_confirm_s=wall_c, n_confirm_simulations=n_sims, executor=executor_kind(ex),
-            cap_m=cap)
+            cap_m=cap, cache_hits=obj.cache_hits, cache_tasks=obj.cache_tasks,
+            cache_root=str(store.root) if store.enabled else None)
 
     if executor is not None:
         return run(executor)

@@ -19,23 +19,37 @@ value per variable, in the order given; Y: one column per output):
 * :class:`Ishigami`: the Ishigami test function with its closed-form indices
   (:meth:`Ishigami.closed_form`), for checking this code path.
 
+The outputs of each chunk of samples are kept in the per-cell on-disk result cache
+(:mod:`solver.sweeps.result_cache`, namespace :data:`CACHE_NAMESPACE`) the moment the chunk
+returns, through the sweeps' cell driver :func:`solver.sweeps.driver.run_cells`, when the model
+has a ``cache_payload()`` (every input of its outputs besides the sample rows: both models here
+have one; a model without one runs uncached). A chunk's key holds that payload, the chunk's
+sample rows (exact values) and the solver's source fingerprint. The samples and the chunks
+depend only on the method, the sample size, the levels and the seed, and a cached value is read
+back exactly (JSON floats round-trip), so the same analysis run again (after Ctrl-C, a crash, or
+with other outputs of the same model) evaluates only the chunks not kept and gives the same
+indices bit for bit; an interrupted analysis raises
+:class:`solver.sweeps.driver.SweepInterrupted` saying how many chunks the cache keeps.
+
 SALib (and pandas behind it) is imported only when an analysis runs.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from . import param_space as ps
-from .params import ModelParams
+from .params import ModelParams, params_to_dict
 from .settlement import CosineTrough
-from .sweeps.driver import validate_common
-from .sweeps.parallel import blas_threads, chunk, default_workers, executor_kind, make_executor, run_tasks
+from .sweeps.driver import run_cells, validate_common
+from .sweeps.parallel import blas_threads, chunk
+from .sweeps.result_cache import ResultCache
 from .sweeps.thresholds import FAST_INDICES
 from .target_model import TargetModel
 from .targets import (
@@ -47,15 +61,16 @@ from .targets import (
     check_target_mode,
 )
 
-if TYPE_CHECKING:
-    import concurrent.futures as cf
-
 __all__ = ["Variable", "Ishigami", "ThresholdModel", "SensitivityResult", "run_sensitivity",
-           "METHODS", "DEFAULT_SAMPLES", "parse_variables", "sample_count"]
+           "METHODS", "DEFAULT_SAMPLES", "parse_variables", "sample_count", "CACHE_NAMESPACE"]
 
 METHODS = ("sobol", "morris")
 #: default base sample size: Sobol' N (a power of 2), Morris trajectories
 DEFAULT_SAMPLES = {"sobol": 64, "morris": 10}
+#: namespace of the chunks' outputs in the on-disk result cache
+CACHE_NAMESPACE = "sensitivity-v1"
+#: what one cached task is, in the message of an interrupted analysis
+_CHUNK_UNIT = "sample chunks"
 
 
 @dataclass(frozen=True)
@@ -101,6 +116,10 @@ class Ishigami:
     @staticmethod
     def variables() -> list[Variable]:
         return [Variable(f"x{i}", -math.pi, math.pi) for i in (1, 2, 3)]
+
+    def cache_payload(self) -> dict[str, Any]:
+        """Every input of :meth:`evaluate` besides the sample rows (result cache key)."""
+        return {"kind": "ishigami", "a": self.a, "b": self.b}
 
     def evaluate(self, X: np.ndarray) -> np.ndarray:
         X = np.asarray(X, float)
@@ -177,6 +196,18 @@ class ThresholdModel:
         self._groups, self._idx = groups, idx
         self.depth_m = depth_m
 
+    def cache_payload(self) -> dict[str, Any]:
+        """Every input of :meth:`evaluate` besides the sample rows (result cache key): the varied
+        names, the outputs and their grid, depth and aggregation, the base parameter set, and
+        the target models behind them (:meth:`solver.target_model.TargetModel.cache_payload`:
+        mode, limits' comfort index, depth range, tolerance)."""
+        return {"kind": "threshold-model", "names": list(self.names), "outputs": list(self.outputs),
+                "per_cell": self.per_cell, "mode": self.mode, "cells": [list(c) for c in self.cells],
+                "depth_m": self.depth_m, "params": params_to_dict(self.base),
+                "threshold_model": None if self.threshold_model is None
+                else self.threshold_model.cache_payload(),
+                "index_model": None if self.index_model is None else self.index_model.cache_payload()}
+
     @property
     def output_names(self) -> list[str]:
         if not self.per_cell:
@@ -221,8 +252,18 @@ class ThresholdModel:
 # ----------------------------------------------------------------------------- running
 @dataclass(frozen=True)
 class _Chunk:
+    """Consecutive sample rows ``X`` of one analysis (one cell of
+    :func:`solver.sweeps.driver.run_cells`)."""
+
     model: Any
     X: np.ndarray
+
+    def cache_payload(self) -> dict[str, Any]:
+        """The model's payload (its type name where it has none: then the cache is disabled)
+        and the sample rows (exact values)."""
+        m = self.model
+        desc = m.cache_payload() if hasattr(m, "cache_payload") else {"type": type(m).__qualname__}
+        return {"kind": "sensitivity-chunk", "model": desc, "X": np.asarray(self.X, float)}
 
     def cost(self) -> float:
         return float(len(self.X))
@@ -231,6 +272,21 @@ class _Chunk:
 def _evaluate_chunk(task: _Chunk) -> np.ndarray:
     with blas_threads(1):
         return task.model.evaluate(task.X)
+
+
+def _chunk_to_dict(Y: np.ndarray) -> dict[str, Any]:
+    """A chunk's outputs as cached JSON (floats exact; NaN and infinities as the cache spells
+    them)."""
+    Y = np.asarray(Y, float)
+    return {"shape": list(Y.shape), "Y": [float(v) for v in Y.ravel()]}
+
+
+def _chunk_from_dict(d: dict[str, Any]) -> np.ndarray:
+    shape = tuple(int(n) for n in d["shape"])
+    Y = np.array([float(v) for v in d["Y"]], float)
+    if len(shape) != 2 or Y.size != shape[0] * shape[1]:
+        raise ValueError(f"cached chunk has {Y.size} value(s) for the shape {shape}")
+    return Y.reshape(shape)
 
 
 @dataclass
@@ -250,6 +306,11 @@ class SensitivityResult:
     descriptions: dict[str, str] = field(default_factory=dict)
     samples: np.ndarray | None = None
     values: np.ndarray | None = None
+    #: sample chunks taken from the on-disk result cache, of ``n_chunks``; ``cache_root``: its
+    #: directory (None: disabled, or a model without ``cache_payload()``)
+    cache_hits: int = 0
+    n_chunks: int = 0
+    cache_root: str | None = None
 
     @property
     def names(self) -> list[str]:
@@ -267,7 +328,9 @@ class SensitivityResult:
                                 "indices": {k: clean(v) for k, v in self.indices[o].items()}}
                             for o in self.outputs},
                 "n_samples": self.n_samples, "n_evaluations": self.n_evaluations,
-                "wall_time_s": self.wall_time_s, "executor": self.executor}
+                "wall_time_s": self.wall_time_s, "executor": self.executor,
+                "result_cache": {"hits": self.cache_hits, "tasks": self.n_chunks,
+                                 "directory": self.cache_root}}
 
     def format_text(self) -> str:
         lines = []
@@ -299,6 +362,11 @@ class SensitivityResult:
                 else f"Morris ({self.n_samples} trajectories)")
         lines.append(f"{what}: {self.n_evaluations} model evaluations in {self.wall_time_s:.1f} s "
                      f"({self.executor}); +/- = 95 % bootstrap half-width.")
+        if self.cache_root is None:
+            lines.append("Result cache: not used (every sample evaluated)")
+        else:
+            lines.append(f"Result cache: {self.cache_hits} of {self.n_chunks} sample chunk(s) read "
+                         f"back from {self.cache_root}, the others evaluated and stored")
         return "\n".join(lines)
 
 
@@ -307,8 +375,19 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
                     executor: Any = None, workers: int | None = None, dask_address: Any = None,
                     progress: bool = False, n_chunks: int | None = None,
                     initializer: Any = None, initargs: tuple = (),
-                    keep_samples: bool = False) -> SensitivityResult:
-    """Sample, evaluate ``model`` on every sample through an executor, analyse (SALib)."""
+                    keep_samples: bool = False, use_cache: bool = True,
+                    cache_dir: str | os.PathLike | None = None) -> SensitivityResult:
+    """Sample, evaluate ``model`` on every sample through an executor, analyse (SALib).
+
+    The samples run in ``n_chunks`` chunks (default: ``min(samples, 32)``) on ``executor`` (used,
+    not shut down), else on one from :func:`solver.sweeps.parallel.make_executor` (``workers``,
+    default one process per core and at most one per chunk to run, or ``dask_address``), made
+    only when a chunk is not in the cache, with ``initializer(*initargs)`` in every worker.
+    ``use_cache``, ``cache_dir``: the on-disk result cache of the chunks (default
+    ``$TUNNELGYM_CACHE_DIR`` or ``~/.cache/tunnelgym``; only for a model with
+    ``cache_payload()``). Interrupted (KeyboardInterrupt), raises
+    :class:`solver.sweeps.driver.SweepInterrupted` saying how many chunks the cache keeps.
+    """
     if method not in METHODS:
         raise ValueError(f"method={method!r} is out of range: must be one of {METHODS}")
     variables = list(variables)
@@ -324,6 +403,9 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
                          f"(e.g. {lo} or {2 * lo})")
     if method == "morris" and (int(levels) != levels or levels < 2 or levels % 2):
         raise ValueError(f"levels={levels!r} is out of range: Morris needs an even number >= 2")
+    if n_chunks is not None and (isinstance(n_chunks, bool) or int(n_chunks) != n_chunks
+                                 or n_chunks < 1):
+        raise ValueError(f"n_chunks={n_chunks!r} is out of range: must be an integer >= 1")
     problem = {"num_vars": len(variables), "names": [v.name for v in variables],
                "bounds": [[v.low, v.high] for v in variables]}
     t0 = time.perf_counter()
@@ -336,21 +418,16 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
 
         X = sampler.sample(problem, n, num_levels=int(levels), seed=seed)
 
-    def run(ex: cf.Executor) -> tuple[np.ndarray, str]:
-        k = n_chunks or min(len(X), 32)
-        parts = chunk(list(range(len(X))), k)
-        tasks = [_Chunk(model, X[p[0]:p[-1] + 1]) for p in parts]
-        out = run_tasks(_evaluate_chunk, tasks, ex, progress=progress, desc="sensitivity samples")
-        return np.concatenate(out, axis=0), executor_kind(ex)
-
-    if executor is not None:
-        Y, kind = run(executor)
-    else:
-        w = workers
-        if w is None and dask_address is None:
-            w = default_workers()
-        with make_executor(w, dask_address, initializer=initializer, initargs=initargs) as ex:
-            Y, kind = run(ex)
+    parts = chunk(list(range(len(X))), int(n_chunks) if n_chunks else min(len(X), 32))
+    tasks = [_Chunk(model, X[p[0]:p[-1] + 1]) for p in parts]
+    cache = ResultCache(cache_dir, CACHE_NAMESPACE,
+                        enabled=use_cache and hasattr(model, "cache_payload"))
+    out, n_hit, kind = run_cells(
+        _evaluate_chunk, tasks, cache=cache, to_dict=_chunk_to_dict, from_dict=_chunk_from_dict,
+        executor=executor, workers=workers, dask_address=dask_address, progress=progress,
+        desc="sensitivity samples", initializer=initializer, initargs=tuple(initargs),
+        unit=_CHUNK_UNIT)
+    Y = np.concatenate(out, axis=0)
     names = list(model.output_names)
     if Y.shape != (len(X), len(names)):
         raise ValueError(f"model returned shape {Y.shape}: expected {(len(X), len(names))}")
@@ -372,8 +449,11 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
                 z = np.zeros(len(variables))
                 indices[o] = {"S1": z, "S1_conf": z, "ST": z, "ST_conf": z}
                 continue
+            # a Generator, not the int: SALib's Sobol' analysis seeds its bootstrap only for a
+            # true seed (`if seed:`), so seed 0 drew other resamples on every run; for any other
+            # seed default_rng(seed) is the generator SALib makes itself (the same resamples)
             r = analyzer.analyze(problem, y, calc_second_order=False, num_resamples=200,
-                                 conf_level=0.95, seed=seed)
+                                 conf_level=0.95, seed=np.random.default_rng(seed))
             indices[o] = {k: np.asarray(r[k], float) for k in ("S1", "S1_conf", "ST", "ST_conf")}
         else:
             from SALib.analyze import morris as analyzer
@@ -386,4 +466,6 @@ def run_sensitivity(model: Any, variables: Sequence[Variable], method: str = "so
         else {}
     return SensitivityResult(method, variables, names, indices, stats, n, len(X),
                              time.perf_counter() - t0, kind, desc,
-                             X if keep_samples else None, Y if keep_samples else None)
+                             X if keep_samples else None, Y if keep_samples else None,
+                             cache_hits=n_hit, n_chunks=len(tasks),
+                             cache_root=str(cache.root) if cache.enabled else None)

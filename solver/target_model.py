@@ -54,10 +54,11 @@ from .exceptions import SolverDivergenceError
 from .excitation import build_excitation, run_geometry
 from .fast import FastEvaluator, FastResult, evaluator_for
 from .irregularity import IrregularityProfile
-from .params import ModelParams
+from .params import ModelParams, params_to_dict
 from .settlement import CosineTrough, NoSettlement
 from .simulate import cosine_trough, simulate
 from .sweeps.parallel import blas_threads
+from .sweeps.result_cache import hash_payload, tagged_inputs
 from .sweeps.thresholds import (
     CellTask,
     DepthEvaluator,
@@ -125,6 +126,23 @@ class TargetModel:
         d["_profiles"] = dict(list(self._profiles.items())[-2:])
         d["_irr"] = dict(self._irr)  # bounded (256 entries): observation and seed profiles
         return d
+
+    def cache_payload(self) -> dict[str, Any]:
+        """Every input of this model's predictions besides the parameters, for the keys of the
+        on-disk result cache (:mod:`solver.sweeps.result_cache`): the mode, ``tol_m``,
+        ``max_depth_m`` and a sha256 of the whole target (every cell or observation with its
+        settlement, irregularity, seeds, index and value; comfort index, seeds of a table)
+        but its ``source`` label, so the same target read from another file shares the results.
+        The digest is computed once per model (a sampled irregularity can be long)."""
+        digest = self.__dict__.get("_target_digest")
+        if digest is None:
+            inputs = tagged_inputs(self.target)
+            inputs.pop("source", None)
+            digest = hash_payload(inputs)
+            self._target_digest = digest
+        return {"kind": "target-model", "target_kind": self.target.kind, "n_items": self.n_items,
+                "target_sha256": digest, "mode": self.mode, "tol_m": self.tol_m,
+                "max_depth_m": self.max_depth_m}
 
     @property
     def n_items(self) -> int:
@@ -385,6 +403,13 @@ class ItemTask:
     params: ModelParams
     item: int
     start_m: float | None = None
+
+    def cache_payload(self) -> dict[str, Any]:
+        """Every input of :func:`run_item` on this task (result cache key): the model's
+        (:meth:`TargetModel.cache_payload`), the full parameter set, the item and the start depth
+        of the secant iteration."""
+        return {"kind": "target-item", "model": self.model.cache_payload(),
+                "params": params_to_dict(self.params), "item": self.item, "start_m": self.start_m}
 
     def cost(self) -> float:
         t = self.model.target

@@ -26,6 +26,13 @@ KZ, CZ = "vehicle.secondary_kz_N_m", "vehicle.secondary_cz_Ns_m"
 TRUE = {KZ: 0.27e6, CZ: 60.0e3}
 
 
+@pytest.fixture(autouse=True)
+def _own_result_cache(tmp_path, monkeypatch):
+    """Each test's evaluations go to a result cache of its own (not ~/.cache/tunnelgym, and no
+    test reads another's results)."""
+    monkeypatch.setenv("TUNNELGYM_CACHE_DIR", str(tmp_path / "result-cache"))
+
+
 def true_params():
     return ps.with_values(ModelParams(), TRUE)
 
@@ -229,12 +236,12 @@ def test_cli_errors_exit_2_before_any_simulation(tmp_path, capsys, monkeypatch, 
 @pytest.mark.slow
 def test_published_fit_from_the_defaults_with_full_confirmation(tmp_path):
     """The preset's fit, redone: 2 parameters, the published 8 x 2 table, full confirmation."""
-    from pathlib import Path
+    from importlib import resources
 
-    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "published_comfort_thresholds.json"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    r = calibrate(load_target(path), [KZ, CZ], {KZ: (1e5, 1e6), CZ: (5e3, 1.5e5)}, workers=2)
+    table = resources.files("solver") / "data" / "published_comfort_thresholds.json"  # shipped copy
+    with resources.as_file(table) as path:
+        target = load_target(path)
+    r = calibrate(target, [KZ, CZ], {KZ: (1e5, 1e6), CZ: (5e3, 1.5e5)}, workers=2)
     assert r.after.rms_log < 0.5 * r.before.rms_log
     assert r.confirmed.rms_log == pytest.approx(r.after.rms_log, abs=0.01)
     from solver.presets import load_preset

@@ -46,7 +46,7 @@ def _calibrate_argv(tmp_path):
     target = tmp_path / "target.json"
     target.write_text(json.dumps({"comfort": {"100": {"20": 0.040}}}))
     return ["calibrate", "--target", str(target), "--fit", KZ, "--no-confirm",
-            "--max-evaluations", "4", "--workers", "1", "--no-progress", "--json"]
+            "--max-evaluations", "4", "--workers", "1", "--no-progress", "--no-cache", "--json"]
 
 
 # command -> argv without --params (each returns one JSON object on stdout)
@@ -60,8 +60,7 @@ COMMANDS = {
     "calibrate": _calibrate_argv,
     "sensitivity": lambda tmp: ["sensitivity", "--speeds", "100", "--wavelengths", "20", "--vary",
                                 "vehicle.secondary_cz_Ns_m=3e4:8e4", "--method", "morris",
-                                "--samples", "2", "--outputs", "comfort", "--json",
-                                "--workers", "1", "--no-progress"],
+                                "--samples", "2", "--outputs", "comfort", "--json", *RUN],
 }
 
 

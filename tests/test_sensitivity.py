@@ -16,6 +16,13 @@ from tunnelgym.cli import main
 KZ, CZ, KY = "vehicle.secondary_kz_N_m", "vehicle.secondary_cz_Ns_m", "vehicle.secondary_ky_N_m"
 
 
+@pytest.fixture(autouse=True)
+def _own_result_cache(tmp_path, monkeypatch):
+    """Each test's evaluations go to a result cache of its own (not ~/.cache/tunnelgym, and no
+    test reads another's results)."""
+    monkeypatch.setenv("TUNNELGYM_CACHE_DIR", str(tmp_path / "result-cache"))
+
+
 def test_sobol_of_ishigami_matches_closed_form_on_a_process_pool():
     f = Ishigami()
     r = run_sensitivity(f, f.variables(), "sobol", 1024, seed=3, workers=2)

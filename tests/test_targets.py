@@ -4,7 +4,7 @@ with an error naming the file and the entry, before any simulation."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
+from importlib import resources
 
 import numpy as np
 import pytest
@@ -46,11 +46,13 @@ def test_threshold_table_json_and_yaml_agree(tmp_path):
     assert a.summary()["comfort"]["80"]["70"] is None
 
 
-def test_shared_published_table_loads():
-    path = Path(__file__).resolve().parents[2] / "shared" / "data" / "published_comfort_thresholds.json"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    t = load_target(path)
+def test_shipped_published_table_loads():
+    """The published table ships with the package (solver/data), its citation in its source field."""
+    table = resources.files("solver") / "data" / "published_comfort_thresholds.json"
+    assert table.is_file()
+    assert json.loads(table.read_text(encoding="utf-8"))["source"].startswith("Niu et al. 2024, ")
+    with resources.as_file(table) as path:
+        t = load_target(path)
     assert len(t.cells) == 16 and t.null_bound_m == 0.334
 
 

@@ -30,6 +30,9 @@ def test_row_holds_the_files_figures(result_file):
     assert cells[6] == ("yes" if res.validation_within_tuning_ci else "no")
     assert cells[7] == f"{res.validation['best']['mean_cost'] - res.tuning['best']['mean_cost']:+.4g}"
     assert cells[9].startswith(f"{res.validation['difference']['cost']['mean']:.4g}")
+    gain_t = res.tuning["best"]["mean_cost"] - res.tuning["default"]["mean_cost"]
+    assert cells[10] == f"{gain_t:.4g}"
+    assert cells[11] == f"{res.validation['difference']['cost']['mean'] - gain_t:+.4g}"
 
 
 def test_cli_writes_the_table_and_refuses_a_file_without_validation(result_file, tmp_path, capsys):

@@ -7,8 +7,9 @@ add one entry to the table.
 
 Exit codes: 0 success, 2 bad input (argument, parameter file, CSV, ``ValueError`` raised by the
 solver), 3 the integration diverged (:class:`solver.exceptions.SolverDivergenceError`),
-130 interrupted (Ctrl-C: the worker processes are stopped; a sweep keeps every finished cell in
-its result cache and says so, ``evaluate`` and ``bench`` print the episodes that finished). Errors
+130 interrupted (Ctrl-C: the worker processes are stopped; a sweep, ``calibrate`` and
+``sensitivity`` keep every finished cell, evaluation or sample chunk in their result cache and say
+so, ``evaluate`` and ``bench`` print the episodes that finished). Errors
 print ``tunnelgym: error: ...`` on stderr, never a traceback.
 With ``--json`` stdout carries exactly one JSON object; warnings go to stderr.
 """

@@ -7,7 +7,9 @@ Importing this module is cheap (the solver and SALib are imported when a command
 
 ``calibrate --json`` and ``sensitivity --json`` print exactly one JSON object (the
 ``to_dict()`` of :class:`solver.calibration.CalibrationResult` /
-:class:`solver.sensitivity.SensitivityResult`); progress and warnings go to stderr.
+:class:`solver.sensitivity.SensitivityResult`); progress and warnings go to stderr. Its
+``result_cache`` (``hits``, ``tasks``, ``directory``) says how many of the run's evaluations (or
+sample chunks) came from the on-disk result cache; ``--no-cache`` neither reads nor writes it.
 """
 
 from __future__ import annotations
@@ -43,14 +45,18 @@ CALIBRATE_DESCRIPTION = (
     "measured value) by bounded least squares on log residuals (scipy least_squares), the fast "
     "evaluator in the loop and the full solver confirming the fitted set. Prints the fit before "
     "and after, the estimates with approximate 95 % intervals and their correlation, and "
-    "writes the fitted parameter file (--out, the --params format).")
+    "writes the fitted parameter file (--out, the --params format). Every model evaluation is "
+    "cached on disk as it returns ($TUNNELGYM_CACHE_DIR or ~/.cache/tunnelgym): the same command "
+    "run again, e.g. after Ctrl-C, computes only the missing ones and gives the same fit.")
 SENSITIVITY_HELP = "global sensitivity (Sobol', Morris) of thresholds or indices to parameters"
 SENSITIVITY_DESCRIPTION = (
     "Vary parameters uniformly within NAME=LO:HI and compute the global sensitivity (SALib) of "
     "the comfort and safety threshold depths over a speed x wavelength grid, or of peak indices "
     "at --depth: Sobol' first-order and total indices, or Morris mu* and sigma, with 95 % "
     "confidence half-widths; a table and a bar chart (--plot). The samples run on the same "
-    "executor as the thresholds (local processes or --dask).")
+    "executor as the thresholds (local processes or --dask), in chunks cached on disk as each "
+    "returns ($TUNNELGYM_CACHE_DIR or ~/.cache/tunnelgym): the same command run again, e.g. "
+    "after Ctrl-C, evaluates only the missing chunks and gives the same indices.")
 
 
 def _warn(msg: str) -> None:
@@ -118,7 +124,7 @@ def add_calibrate_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--max-evaluations", type=pos_int, default=60, metavar="N",
                    help="at most N residual evaluations of the optimizer (default 60)")
     r = p.add_argument_group("run")
-    add_executor_args(r, "evaluations")
+    add_executor_args(r, "evaluations", cache=True)
     o = p.add_argument_group("output")
     o.add_argument("--out", required=True, metavar="FITTED.yaml",
                    help="write the fitted parameter set (complete, the --params format)")
@@ -180,7 +186,8 @@ def run_calibrate(args: argparse.Namespace) -> int:
         result = calibrate(target, fit, bounds, params=params, mode=args.mode,
                            confirm=not args.no_confirm, tol_m=args.tol,
                            max_nfev=args.max_evaluations, workers=args.workers,
-                           dask_address=args.dask, progress=not args.no_progress)
+                           dask_address=args.dask, progress=not args.no_progress,
+                           use_cache=not args.no_cache)
         write_fitted(result, args.out, command=_command(args), only_fitted=args.only_fitted)
         if args.plot is not None:
             plot_calibration(result, args.plot)
@@ -374,7 +381,7 @@ def add_sensitivity_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
                    help="seed of the sampling and bootstrap (default 0)")
     r = p.add_argument_group("run")
-    add_executor_args(r, "evaluations")
+    add_executor_args(r, "evaluations", cache=True)
     o = p.add_argument_group("output")
     o.add_argument("--json", action="store_true", help="print one JSON object")
     o.add_argument("--plot", metavar="FILE", help="bar chart (.png, .pdf, .svg)")
@@ -418,7 +425,8 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     with redirect:
         res = run(model, variables, args.method, n, seed=args.seed, levels=args.levels,
                   workers=args.workers, dask_address=args.dask, progress=not args.no_progress,
-                  initializer=warm_worker, initargs=(params, args.mode))
+                  initializer=warm_worker, initargs=(params, args.mode),
+                  use_cache=not args.no_cache)
         if args.plot is not None:
             plot_sensitivity(res, args.plot)
     if args.json:

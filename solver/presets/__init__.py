@@ -4,8 +4,8 @@ to this module; a preset lists the values it changes, every other parameter take
 ``published_calibrated``: the defaults with the secondary vertical suspension of the car
 (``vehicle.secondary_kz_N_m``, ``vehicle.secondary_cz_Ns_m``) fitted by ``tunnelgym calibrate``
 to the published comfort thresholds (Niu et al. 2024, Table 3, rows 80 and 100 km/h:
-``shared/data/published_comfort_thresholds.json``); the file's comment lines record the
-command, the estimates and the fit. Used by the environment's ``published`` scenario
+``solver/data/published_comfort_thresholds.json``, shipped with the package); the file's comment
+lines record the command, the estimates and the fit. Used by the environment's ``published`` scenario
 (``model: {preset: published_calibrated}``). The defaults themselves are unchanged.
 
 A preset name is accepted wherever a parameter file is: :func:`solver.params.load_params`

@@ -12,7 +12,8 @@ Dask. Interrupted (Ctrl-C), it stops the workers it made and raises :class:`Swee
 a :class:`KeyboardInterrupt` saying how many cells the cache holds: the same sweep run again
 computes only the others, and gives the same results bit for bit (a cached result is read back
 exactly). :func:`solver.sweeps.thresholds.compute_thresholds` and
-:func:`solver.sweeps.surfaces.compute_surface` are built on it.
+:func:`solver.sweeps.surfaces.compute_surface` are built on it, and so are the model evaluations
+of :func:`solver.calibration.calibrate` and :func:`solver.sensitivity.run_sensitivity`.
 """
 
 from __future__ import annotations
@@ -38,18 +39,29 @@ __all__ = ["run_cells", "validate_common", "SweepInterrupted"]
 class SweepInterrupted(KeyboardInterrupt):
     """A sweep interrupted (KeyboardInterrupt) after ``n_kept`` of its ``n_cells`` cells were in
     the result cache (those found there and those stored since); ``cache_root``: the cache's
-    directory, None when the cache is disabled. ``str()`` is the message for the user."""
+    directory, None when the cache is disabled. ``str()`` is the message for the user:
+    ``"<counts> kept in the result cache (<dir>); run the same command again to resume: <resume>"``.
 
-    def __init__(self, n_kept: int, n_cells: int, cache_root: Path | None):
+    ``unit``: what a cell is ("cells", "sample chunks", ...); ``counts`` replaces the default
+    ``"<n_kept> of <n_cells> <unit>"`` (a command whose tasks are of several kinds lists each),
+    ``resume`` the default ``"it computes only the <n_cells - n_kept> missing"`` (a command that
+    does not know its total in advance, such as an iterative fit, says what it recomputes).
+    """
+
+    def __init__(self, n_kept: int, n_cells: int, cache_root: Path | None, unit: str = "cells", *,
+                 counts: str | None = None, resume: str | None = None):
         self.n_kept = int(n_kept)
         self.n_cells = int(n_cells)
         self.cache_root = cache_root
+        self.unit = unit
         if cache_root is None:
-            msg = f"no cell kept of {self.n_cells}: the result cache is disabled"
+            msg = f"none of {self.n_cells} {unit} kept: the result cache is disabled"
         else:
             left = self.n_cells - self.n_kept
-            msg = (f"{self.n_kept} of {self.n_cells} cells kept in the result cache ({cache_root}); "
-                   f"run the same command again to resume: it computes only the {left} missing")
+            counts = counts if counts is not None else f"{self.n_kept} of {self.n_cells} {unit}"
+            resume = resume if resume is not None else f"it computes only the {left} missing"
+            msg = (f"{counts} kept in the result cache ({cache_root}); "
+                   f"run the same command again to resume: {resume}")
         super().__init__(msg)
 
 
@@ -78,7 +90,9 @@ def validate_common(speeds_kmh: Iterable[float], wavelengths_m: Iterable[float],
 def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_dict: Callable[[Any], Any],
               from_dict: Callable[[Any], Any], executor: cf.Executor | None = None,
               workers: int | None = None, dask_address: Any = None, progress: bool = False,
-              desc: str | None = None, params: ModelParams | None = None, mode: str = "full") -> tuple[list, int, str]:
+              desc: str | None = None, params: ModelParams | None = None, mode: str = "full",
+              initializer: Callable[..., Any] | None = warm_worker, initargs: tuple | None = None,
+              unit: str = "cells") -> tuple[list, int, str]:
     """Results of ``fn(task)`` for every task, from the per-task cache or computed in parallel.
 
     ``fn``: the module-level cell function (picklable); ``tasks``: cells with
@@ -86,11 +100,13 @@ def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_d
     :class:`~solver.sweeps.result_cache.ResultCache`; ``to_dict`` / ``from_dict``: a result to
     and from its cached JSON (a cached document ``from_dict`` rejects counts as a miss).
     Pending cells run costliest first on ``executor`` (used, not shut down), else on
-    ``make_executor(workers, dask_address)`` with :func:`~solver.sweeps.parallel.warm_worker`
-    ``(params, mode)`` as initializer (``workers`` default: one process per core, at most one
-    per pending cell). Each result is stored as it returns (an unwritable cache: one
+    ``make_executor(workers, dask_address)`` with ``initializer(*initargs)`` in every worker
+    (default :func:`~solver.sweeps.parallel.warm_worker` ``(params, mode)``; None: no
+    initializer), made only when a cell is pending (``workers`` default: one process per core,
+    at most one per pending cell). Each result is stored as it returns (an unwritable cache: one
     RuntimeWarning, the sweep goes on). Returns (results in task order, number of cache hits,
-    executor kind); raises :class:`SweepInterrupted` on a KeyboardInterrupt.
+    executor kind, ``"cache"`` when every cell was a hit); raises :class:`SweepInterrupted`
+    (``unit``: what a cell is, for its message) on a KeyboardInterrupt.
     """
     keys = [cache.key_for(t.cache_payload()) for t in tasks]
     results: list[Any] = [None] * len(tasks)
@@ -133,10 +149,11 @@ def run_cells(fn: Callable[[Any], Any], tasks: list, *, cache: ResultCache, to_d
             w = workers
             if w is None and dask_address is None:
                 w = min(default_workers(), len(todo))
-            with make_executor(w, dask_address, initializer=warm_worker,
-                               initargs=(params, mode)) as ex:
+            init_args = (params, mode) if initargs is None else tuple(initargs)
+            with make_executor(w, dask_address, initializer=initializer, initargs=init_args) as ex:
                 kind = executor_kind(ex)
                 run_tasks(fn, todo, ex, progress=progress, desc=desc, on_result=keep)
     except KeyboardInterrupt:
-        raise SweepInterrupted(n_hit + stored, len(tasks), cache.root if cache.enabled else None) from None
+        raise SweepInterrupted(n_hit + stored, len(tasks), cache.root if cache.enabled else None,
+                               unit) from None
     return results, n_hit, kind

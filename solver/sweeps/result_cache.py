@@ -32,7 +32,7 @@ import numpy as np
 from ..atomic_io import atomic_write_bytes, atomic_write_text  # noqa: F401 (re-exported)
 
 __all__ = [
-    "CACHE_ENV", "default_cache_dir", "canonical_json", "hash_payload", "solver_fingerprint",
+    "CACHE_ENV", "default_cache_dir", "canonical_json", "hash_payload", "tagged_inputs", "solver_fingerprint",
     "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_write_npz",
     "load_json", "load_npz", "ResultCache",
 ]
@@ -80,6 +80,24 @@ def _plain(obj: Any) -> Any:
     if obj is None or isinstance(obj, str):
         return obj
     raise TypeError(f"cannot hash a value of type {type(obj).__name__}: {obj!r}")
+
+
+def tagged_inputs(obj: Any) -> Any:
+    """JSON-ready form of an input object for a cache payload: like the canonical form, but every
+    dataclass (settlement profile, irregularity profile, target, ...) becomes a dict of its fields
+    under ``"__type__"``: its class's qualified name, so two classes with the same fields (or with
+    none) never hash alike. Arrays become lists of their exact values."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {"__type__": type(obj).__qualname__}
+        out.update({f.name: tagged_inputs(getattr(obj, f.name)) for f in dataclasses.fields(obj)})
+        return out
+    if isinstance(obj, dict):
+        return {str(k): tagged_inputs(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [tagged_inputs(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return [tagged_inputs(v) for v in obj.tolist()]
+    return _plain(obj)
 
 
 def canonical_json(payload: Any) -> str:
