@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow bench clean
+.PHONY: demo test test-slow bench docs clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -61,5 +61,15 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_agents.py
 	$(BIN)/python benchmarks/bench_calibration.py
 
+# The documentation site (mkdocs.yml, pages in docs/) built into site/ with --strict: a broken link,
+# a docstring mkdocstrings cannot render or a missing page fails the build. The generated pages are
+# written first (the scenario fields from tunnelgym/scenarios/default.yaml, the CLI reference from
+# the parsers); the notebooks are rendered from notebooks/ as saved (docs/hooks.py), never executed.
+# Open site/index.html, or serve it with `$(BIN)/mkdocs serve`.
+docs: $(STAMP)
+	$(BIN)/python -m tunnelgym.scenario_docs --out docs/scenario_fields.md
+	$(BIN)/python docs/gen_cli.py --out docs/cli.md
+	$(BIN)/mkdocs build --strict --site-dir site
+
 clean:
-	rm -rf $(VENV) outputs .pytest_cache
+	rm -rf $(VENV) outputs .pytest_cache site

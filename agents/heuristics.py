@@ -125,8 +125,9 @@ class HeuristicPolicy:
 
     #: parameter -> (low, high) searched by :mod:`agents.optimise` by default: the physically
     #: meaningful part of the valid range (chord offsets and reserves within the fastener's 30 mm
-    #: adjustment, depths within the 10-300 mm of spec 2). Parameters absent here (the full
-    #: reserve used to decode the observation, capacity) are not searched unless named.
+    #: adjustment, depths within the 10-300 mm of docs/environment.md, 'Settlement growth and
+    #: monitoring'). Parameters absent here (the full reserve used to decode the observation,
+    #: capacity) are not searched unless named.
     SEARCH: ClassVar[dict[str, tuple[float, float]]] = {}
 
     @classmethod

@@ -2,8 +2,8 @@
 
 1. Calibration: 2 parameters (``vehicle.secondary_kz_N_m``, ``vehicle.secondary_cz_Ns_m``,
    from the defaults, bounds 1e5:1e6 and 5e3:1.5e5) to an 8 x 2 comfort threshold table: the
-   published one (``shared/data/published_comfort_thresholds.json``, 80 and 100 km/h x 10..80
-   m; a synthetic table made with known parameters where the shared data is absent), the fast
+   published one (``solver/data/published_comfort_thresholds.json``, 80 and 100 km/h x 10..80
+   m; with ``--quick`` a synthetic table made with known parameters), the fast
    evaluator in the loop on ``--workers`` processes, then the full-solver confirmation of the
    fitted set. Goal: <= 2 minutes in all on 2 cores.
 2. Sobol': 4 parameters (secondary vertical stiffness and damping, primary vertical
@@ -30,7 +30,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
-SHARED = ROOT.parent / "shared" / "data" / "published_comfort_thresholds.json"
+PUBLISHED = ROOT / "solver" / "data" / "published_comfort_thresholds.json"
 KZ, CZ = "vehicle.secondary_kz_N_m", "vehicle.secondary_cz_Ns_m"
 SOBOL_VARS = ("vehicle.secondary_kz_N_m", "vehicle.secondary_cz_Ns_m", "vehicle.primary_kz_N_m",
               "vehicle.car_body_pitch_inertia_kgm2")
@@ -47,8 +47,8 @@ def _target(quick: bool):
     from solver.target_model import TargetModel
     from solver.targets import load_target, target_from_dict
 
-    if SHARED.is_file() and not quick:
-        return load_target(SHARED), f"published table {SHARED.name}"
+    if PUBLISHED.is_file() and not quick:
+        return load_target(PUBLISHED), f"published table {PUBLISHED.name}"
     speeds, waves = ((80, 100), (20, 40)) if quick else ((80, 100), (10, 20, 30, 40, 50, 60, 70, 80))
     data = {"comfort": {str(v): {str(w): 1.0 for w in waves} for v in speeds}}
     t = target_from_dict(data, "synthetic")

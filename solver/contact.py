@@ -1,4 +1,4 @@
-"""Wheel–rail contact kinematics and the Hertz law, written once (spec section 6).
+"""Wheel–rail contact kinematics and the Hertz law, written once (docs/model.md, 'Contact').
 
 Every wheel is (wheelset w, side s = -1 left / +1 right), wheel index 2 w + side with side 0
 left. It touches the rail at the point (0, s b, r0) of its wheelset (b half the distance between

@@ -79,7 +79,7 @@ if TYPE_CHECKING:
 OUT_ACC_CENTRE = 1
 
 #: Shortest wavelength of the model's excitation (m): the German-spectrum irregularity is
-#: drawn over wavelengths 1-80 m (spec section 5, "customary for metros"; the
+#: drawn over wavelengths 1-80 m (docs/model.md, 'Track irregularity', "customary for metros"; the
 #: ``wavelength_min_m`` default of :mod:`solver.irregularity`). A profile grid with
 #: dx <= EXCITATION_WAVELENGTH_MIN_M / 2 carries all of it (:func:`check_grid_band`).
 EXCITATION_WAVELENGTH_MIN_M = 1.0

@@ -1,6 +1,6 @@
 """Ride-comfort and running-safety indices, filtering before peaks.
 
-Spec: /work/shared/spec/solver.md section 7.
+Model: docs/model.md, 'Indices and limits'.
 
 - Car-body acceleration (m/s^2), low-passed at CAR_BODY_FILTER_HZ before peaks.
 - Derailment coefficient (Nadal) Q/P = |lateral| / vertical wheel-rail force.
@@ -49,13 +49,14 @@ __all__ = [
     "peak_abs",
 ]
 
-# Published limits (spec section 7): car-body vertical acceleration 1.3 m/s^2 (comfort),
-# wheel unloading rate 0.6 and derailment coefficient Q/P 0.8 (safety).
+# Published limits (docs/model.md, 'Indices and limits'): car-body vertical acceleration
+# 1.3 m/s^2 (comfort), wheel unloading rate 0.6 and derailment coefficient Q/P 0.8 (safety).
 CAR_BODY_ACC_LIMIT_M_S2 = 1.3
 WHEEL_UNLOADING_LIMIT = 0.6
 DERAILMENT_COEFFICIENT_LIMIT = 0.8
 
-# Filtering before peaks (spec section 7): car body low-passed at 20 Hz, wheel forces at 20-25 Hz.
+# Filtering before peaks (docs/model.md, 'Indices and limits'): car body low-passed at 20 Hz,
+# wheel forces at 20-25 Hz.
 CAR_BODY_FILTER_HZ = 20.0
 WHEEL_FORCE_FILTER_HZ = 20.0
 #: Order of the Butterworth low-pass before peaks, shared by the time-domain filter
@@ -177,8 +178,9 @@ def sperling_weight(f: ArrayLike, direction: str = "vertical") -> np.ndarray | n
 
     vertical: 0.325 f^2 (f <= 5.9), 400/f^2 (5.9 < f <= 20), 1 (f > 20);
     lateral:  0.8 f^2 (f <= 5.4),   650/f^2 (5.4 < f <= 26), 1 (f > 26).
-    The spec states the low branch for 0.5-5.9 (5.4) Hz; it is applied below 0.5 Hz too
-    (F -> 0 as f -> 0, so very slow motions carry little weight).
+    Sperling's weighting states the low branch for 0.5-5.9 (5.4) Hz (docs/model.md, 'Indices and
+    limits'); it is applied below 0.5 Hz too (F -> 0 as f -> 0, so very slow motions carry
+    little weight).
     """
     d = _direction(direction)
     fa = _finite_array("f", f)
@@ -244,12 +246,12 @@ def contact_lost(P_N: ArrayLike) -> np.ndarray | np.generic:
     :data:`WHEEL_FORCE_FILTER_HZ`) and the fast evaluator (P0 + dP of its linear model, band
     limited and low-passed the same way: :func:`contact_loss_unloading`).
 
-    Why a load and why 1 kN: in the Hertz law (spec section 6) P = (dz / G)^(3/2) for
+    Why a load and why 1 kN: in the Hertz law (docs/model.md, 'Contact') P = (dz / G)^(3/2) for
     dz > 0 and P = 0 otherwise, so the raw load of a wheel off the rail is exactly 0. The
-    indices are judged on low-passed loads (spec section 7), in which a loss shows as a dip
-    that reaches zero or undershoots it (filter ringing) and the fast evaluator's linear
+    indices are judged on low-passed loads (docs/model.md, 'Indices and limits'), in which a loss
+    shows as a dip that reaches zero or undershoots it (filter ringing) and the fast evaluator's linear
     model extrapolates to negative loads; neither is ever exactly 0. CONTACT_LOSS_LOAD_N =
-    1 kN, 1.3 % of the static wheel load P0 = 75.71 kN (spec section 3), separates "a wheel
+    1 kN, 1.3 % of the static wheel load P0 = 75.71 kN (docs/model.md, 'Vehicle'), separates "a wheel
     carrying nothing" from "a strongly unloaded wheel": it is far above the float32 rounding
     of the fast evaluator's histories (~1e-7 P0) and far below any load at which a wheel
     still guides (the unloading limit 0.6 leaves 30 kN). In unloading terms contact is lost

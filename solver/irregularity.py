@@ -1,6 +1,6 @@
 """Random track irregularity: German spectra, trigonometric-series samples, CSV I/O.
 
-Spec: /work/shared/spec/solver.md section 5.
+Model: docs/model.md, 'Track irregularity' (the German spectra, ORE B176, 1989).
 
 Conventions: x along the track (m), y lateral positive to the right, z vertical positive
 downward. Left rail at y = -b, right rail at y = +b (b = 0.75 m). A positive vertical
@@ -54,7 +54,7 @@ __all__ = [
     "COMPONENTS",
 ]
 
-# --- constants of the German spectra (spec section 5) -------------------------------------
+# --- constants of the German spectra (docs/model.md, 'Track irregularity') ---------------------
 WC_RAD_M = 0.8246  # rad/m
 WR_RAD_M = 0.0206  # rad/m
 WS_RAD_M = 0.438  # rad/m

@@ -1,6 +1,6 @@
 """Time-stepping kernel (numba): vehicle + modal track + wheel–rail contact, Zhai's method.
 
-Zhai's explicit two-step method (spec section 6), psi = phi = 1/2 (psi = phi = 0 on the first
+Zhai's explicit two-step method (docs/model.md, 'Time integration'), psi = phi = 1/2 (psi = phi = 0 on the first
 step), written once in :func:`zhai_step` and used for every state group (vehicle, vertical,
 lateral and torsional track modes) and by the test-only kernels (tests/reference/kernels.py):
 
@@ -67,7 +67,7 @@ N_REC_BODY = 5
 COUNT_NO_CONTACT, COUNT_CREEP_SATURATED = range(2)
 N_COUNTS = 2
 
-#: Zhai's parameters after the first step (spec section 6); the first step uses 0, 0.
+#: Zhai's parameters after the first step (docs/model.md, 'Time integration'); the first step uses 0, 0.
 ZHAI_PSI = 0.5
 ZHAI_PHI = 0.5
 

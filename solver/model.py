@@ -44,7 +44,7 @@ from .vehicle import (
     assemble_vehicle,
 )
 
-#: omega_max * dt allowed for Zhai's method (spec section 6: 2 undamped, 1.81 at 5 % damping).
+#: omega_max * dt allowed for Zhai's method (docs/model.md, 'Time integration': 2 undamped, 1.81 at 5 % damping).
 OMEGA_DT_LIMIT = 1.8
 #: c/m * dt allowed on the creep-damped wheelset DOFs (explicit two-step scheme on a pure
 #: damper is stable for c dt / m < 1; margin 10 %).

@@ -2,16 +2,17 @@
 
 Every parameter is SI (the unit is in its name). Defaults and their sources:
 
-* [S] ``shared/spec/solver.md`` (the published case study and its typical ranges, section 3/4).
+* [S] the published case study (Niu et al. 2024) and the typical ranges of docs/model.md,
+  'Vehicle' and 'Track, tunnel and soil'.
 * [H] assumed: typical metro B-type car values (primary stiffnesses per axle box, bogie and
   wheelset inertias) that were recorded, when these defaults were set, as Table 6 (motor car)
   of an article in Mathematical Problems in Engineering (Hindawi), 2020, article number
   1584624 (DOI 10.1155/2020/1584624 by Hindawi's numbering). Its title and authors were not
   recorded and could not be checked, so treat these values as assumptions, not as a verified
-  source: each lies inside the spec's typical range where the spec gives one (section 3,
-  checked in tests/test_params_sources.py) and the assembled car meets the spec's frequency
-  targets (tests/test_vehicle_model.py).
-* [A] engineering assumption (inside the spec's typical range where it gives one); the
+  source: each lies inside the typical range of docs/model.md, 'Vehicle', where it gives one
+  (checked in tests/test_params_sources.py) and the assembled car meets the frequency targets
+  there (tests/test_vehicle_model.py).
+* [A] engineering assumption (inside the typical range of docs/model.md where it gives one); the
   reasoning is stated where used.
 
 A parameter set loads from and saves to YAML (:func:`load_params`, :func:`save_params`); unknown
@@ -57,8 +58,8 @@ class VehicleParams:
 
     Masses and geometry [S] (the published case study). Inertias of bogie and wheelset and the
     primary stiffnesses [H]. Car-body pitch/yaw inertia [H] scaled by mass (48.8 t / 43.08 t);
-    roll inertia, secondary stiffnesses and all dampers [A] mid-range of the spec's typical
-    values, chosen so that body bounce is ~1 Hz and bogie bounce ~8 Hz (spec section 3).
+    roll inertia, secondary stiffnesses and all dampers [A] mid-range of the typical values,
+    chosen so that body bounce is ~1 Hz and bogie bounce ~8 Hz (docs/model.md, 'Vehicle').
     Suspension values are per axle box (primary) and per side of one bogie (secondary).
     Heights are vertical distances (m): ``h_body_secondary_m`` from the car-body centre of
     gravity down to the secondary suspension plane, ``h_bogie_secondary_m`` from the bogie
@@ -121,14 +122,14 @@ class VehicleParams:
 
     @property
     def static_wheel_load_N(self) -> float:
-        """P0 = (m_c/8 + m_t/4 + m_w/2) g, spec section 3 (75.71 kN for the defaults)."""
+        """P0 = (m_c/8 + m_t/4 + m_w/2) g, docs/model.md, 'Vehicle' (75.71 kN for the defaults)."""
         return (self.car_body_mass_kg / 8 + self.bogie_mass_kg / 4
                 + self.wheelset_mass_kg / 2) * GRAVITY_M_S2
 
 
 @dataclass(frozen=True)
 class ContactParams:
-    """Wheel–rail contact (spec section 6).
+    """Wheel–rail contact (docs/model.md, 'Contact').
 
     Hertz constant G = g_coefficient * R^(-g_exponent) * 1e-8 m/N^(2/3): 4.57, 0.149 for a
     conical tread [S]. Friction coefficient 0.3 [S, typical].
@@ -136,17 +137,18 @@ class ContactParams:
     Kalker creep coefficients f11, f22 (N) and f23 (N m) [A]: recorded, when the defaults were
     set, as Zhai's values for a worn tread, but not traced to a table here. They are
     taken to hold at ``kalker_reference_load_N`` = 75.71 kN, the default car's static wheel
-    load P0 (spec section 3), and are scaled with the wheel load N as (N/N_ref)^(2/3) for f11,
-    f22 and N/N_ref for f23 (the contact ellipse grows as N^(1/3)). An earlier text said they
+    load P0 (docs/model.md, 'Vehicle'), and are scaled with the wheel load N as (N/N_ref)^(2/3)
+    for f11, f22 and N/N_ref for f23 (the contact ellipse grows as N^(1/3)). An earlier text said they
     were given for ~70 kN; no source for that figure was recorded, and the code has always
     used 75.71 kN. The spin creep moment (coefficient f33) is not modelled, so there is no
     f33 parameter (files that still set ``kalker_f33_Nm2`` load with a warning, the value
     ignored).
 
-    Equivalent conicity 0.05 [A]: the spec asks for the wheel–rail geometry "at least through
-    an equivalent conicity" but gives no value. 0.05 is the conicity of a 1:20 conical tread
-    (cone slope 1/20), the tread the spec's Hertz constant (4.57 R^-0.149) is given for; a
-    worn or profiled tread would have a larger one. It also sets the floor of Q/P on a smooth
+    Equivalent conicity 0.05 [A]: the model takes the wheel–rail geometry "at least through
+    an equivalent conicity" (docs/model.md, 'Contact'), whose source gives no value. 0.05 is the
+    conicity of a 1:20 conical tread (cone slope 1/20), the tread the Hertz constant
+    (4.57 R^-0.149, docs/model.md, 'Contact') is given for; a worn or profiled tread would have
+    a larger one. It also sets the floor of Q/P on a smooth
     track, about tan(conicity) (README).
 
     Flange contact: a lateral spring beyond the flangeway clearance [A, typical 9 mm,
@@ -182,8 +184,8 @@ class ContactParams:
 class TrackParams:
     """Rails (CHN60 [S]), fasteners, track slab and the slab–segment layer.
 
-    Fastener vertical 60 MN/m (the spec's Winkler check value, top of the 20–60 MN/m range),
-    damping 60 kN s/m, lateral 30 MN/m / 50 kN s/m [S typical]. Rail torsional fastener
+    Fastener vertical 60 MN/m (the Winkler check value of docs/model.md, 'Closed-form checks',
+    top of the 20–60 MN/m range), damping 60 kN s/m, lateral 30 MN/m / 50 kN s/m [S typical]. Rail torsional fastener
     stiffness 1.9e5 N m/rad per fastener and rail head height above the shear centre 0.08 m
     [A]. Slab concrete 3.25e10 Pa, 2500 kg/m^3, 2.6 m x 0.3 m [S typical]; slab–segment layer
     1e9 N/m per m and 5e4 N s/m per m [S typical]. Rayleigh damping of slab and tunnel: damping
@@ -256,13 +258,13 @@ class TrackParams:
 class SimulationParams:
     """Time integration and the cyclic ring.
 
-    ``dt_s``: None (default) picks 1e-4 s (spec section 6: a modal rail truncated at a half-wave
-    of one fastener bay allows ~1e-4 s) or 95 % of the stability limit where that is smaller
+    ``dt_s``: None (default) picks 1e-4 s (docs/model.md, 'Time integration': a modal rail
+    truncated at a half-wave of one fastener bay allows ~1e-4 s) or 95 % of the stability limit where that is smaller
     (low speeds: the creep damping of the lateral model); an explicit value beyond the limit is
     refused;
     ring length 60 m [A: fits a 19 m car and lets track waves die within a lap; checked against
     a long straight track in the tests]; harmonics default to the largest number below half the
-    number of fasteners on the ring (spec section 6). Results are recorded every
+    number of fasteners on the ring (docs/model.md, 'Cyclic model'). Results are recorded every
     ``record_every`` steps. ``lead_in_m``: distance run before the excitation (irregularity is
     tapered in over ``taper_m``) so the run starts from static equilibrium.
     """

@@ -1,4 +1,4 @@
-"""Static rail deformation caused by tunnel settlement (spec section 2), analytical.
+"""Static rail deformation caused by tunnel settlement (docs/model.md, 'Settlement to rail deformation'), analytical.
 
 Model (z positive downward, SI units). Per unit settlement nothing else loads the track
 (self-weight and wheel loads are linear and superpose), so the stack is:
@@ -12,9 +12,9 @@ Model (z positive downward, SI units). Per unit settlement nothing else loads th
 Derivation
 ----------
 1. Rail. F_j (N, positive = pulling the rail down) is the force fastener j exerts on one rail.
-   Simply supported beam: z_r,i = sum_j R_ij F_j, R from the spec's two formulas (see
-   :func:`simply_supported_influence`); the same R evaluated at any x gives the rail between the
-   fasteners (cubic between load points, the beam's own deflection shape).
+   Simply supported beam: z_r,i = sum_j R_ij F_j, R from the two formulas of docs/model.md,
+   'Settlement to rail deformation' (see :func:`simply_supported_influence`); the same R
+   evaluated at any x gives the rail between the fasteners (cubic between load points, the beam's own deflection shape).
 2. Slab. E_s I_s w'''' + k_m (w - Z) = q with q = -n sum_j F_j delta(x - x_j) (the reactions of
    the fasteners of n rails). With the infinite-beam Green's function (Hetenyi)
    G(u) = beta/(2 k_m) exp(-beta|u|)(cos beta u + sin beta|u|), beta = (k_m/(4 E_s I_s))^(1/4),

@@ -1,13 +1,13 @@
 """Settlement -> rail profile as a precomputed polyphase convolution (batched, numba).
 
 :func:`solver.rail_deformation.rail_profile_from_settlement` solves the rail-fastener-slab-mortar
-stack (spec section 2) afresh for every profile, a dense Cholesky over all fasteners: 9-17 ms for
-180 m, 0.4-1 s for 1,280 m and 10 s for 4,080 m at dx = 0.5 m. The map is linear in the
-settlement samples z, and on a grid whose spacing dx is commensurate with the fastener spacing
-l_f it commutes with a shift by one period of p samples (p dx = q l_f), apart from the finite
-rail's ends. So it is a polyphase convolution (Crochiere & Rabiner, *Multirate Digital Signal
-Processing*, 1983, ch. 3; Vaidyanathan, *Multirate Systems and Filter Banks*, 1993, ch. 4), one
-kernel per grid phase:
+stack (docs/model.md, 'Settlement to rail deformation') afresh for every profile, a dense
+Cholesky over all fasteners: 9-17 ms for 180 m, 0.4-1 s for 1,280 m and 10 s for 4,080 m
+at dx = 0.5 m. The map is linear in the settlement samples z, and on a grid whose spacing dx is
+commensurate with the fastener spacing l_f it commutes with a shift by one period of p samples
+(p dx = q l_f), apart from the finite rail's ends. So it is a polyphase convolution (Crochiere &
+Rabiner, *Multirate Digital Signal Processing*, 1983, ch. 3; Vaidyanathan, *Multirate Systems and
+Filter Banks*, 1993, ch. 4), one kernel per grid phase:
 
     rail_i = sum_m z_m K_{phase(m)}[i - m],   phase(m) = m mod p,   |i - m| <= L,
 

@@ -1,9 +1,10 @@
 """One call: a car at a speed over a settlement profile plus irregularity -> histories and indices.
 
-Pipeline (spec section 1): the run's excitation (:mod:`solver.excitation`: settlement Z(x) ->
-rail profile by the rail-on-fasteners model -> + random or measured irregularity, left and
-right rail, tapered in) -> time-domain simulation on the cyclic ring (:mod:`solver.kernel`;
-:func:`prepare_run`, :func:`run`) -> indices (:mod:`solver.indices`; :func:`compute_indices`).
+Pipeline (docs/model.md, 'Pipeline of one evaluation'): the run's excitation
+(:mod:`solver.excitation`: settlement Z(x) -> rail profile by the rail-on-fasteners model -> +
+random or measured irregularity, left and right rail, tapered in) -> time-domain simulation on
+the cyclic ring (:mod:`solver.kernel`; :func:`prepare_run`, :func:`run`) -> indices
+(:mod:`solver.indices`; :func:`compute_indices`).
 
 Run geometry (:func:`solver.excitation.run_geometry`): the front wheelset starts
 ``lead_in_m`` before the settled region and the run ends when the rear wheelset is
@@ -79,7 +80,7 @@ class SimulationResult:
     ``car_body_acc_centre``, ``car_body_acc_rear``, ``car_body_roll_acc`` (rad/s^2),
     ``car_body_lateral_acc`` (m/s^2); ``wheel_load_N`` and ``lateral_force_N`` of every wheel,
     shape (n, n_wheelsets, 2), side 0 = left. ``indices``: peaks after the 20 Hz low-pass
-    (spec section 7) plus Sperling, keyed by :data:`solver.indices.INDEX_NAMES` in that
+    (docs/model.md, 'Indices and limits') plus Sperling, keyed by :data:`solver.indices.INDEX_NAMES` in that
     order; ``raw_indices``: the same peaks without filtering
     (:data:`solver.indices.PEAK_INDEX_NAMES`).
 
@@ -508,7 +509,7 @@ def judged_sample_mask(position_m: np.ndarray, x_from_m: float, x_to_m: float,
 
 
 def compute_indices(res: SimulationResult, mask: np.ndarray | None = None) -> None:
-    """Fill ``res.indices`` (20 Hz low-passed peaks, spec section 7) and ``res.raw_indices``.
+    """Fill ``res.indices`` (20 Hz low-passed peaks, docs/model.md, 'Indices and limits') and ``res.raw_indices``.
 
     ``mask`` (bool, one per recorded sample; None = all): the histories are filtered whole,
     then the peaks, ``res.contact_lost`` and the Sperling indices (of the unfiltered
@@ -644,5 +645,5 @@ def _first_contact_loss(res: SimulationResult, sel: slice | np.ndarray, lost_at:
 
 
 def cosine_trough(wavelength_m: float, depth_m: float, centre_m: float = 0.0) -> CosineTrough:
-    """The standard settlement shape (spec section 1)."""
+    """The standard settlement shape (docs/model.md, 'Pipeline of one evaluation')."""
     return CosineTrough(wavelength_m=wavelength_m, depth_m=depth_m, centre_m=centre_m)

@@ -11,7 +11,7 @@ Per unit length the modal equations are m_l q'' + c q' + (EI_l kappa^4) q + coup
 = (2/L) sum_w F_w phi_a(x_w). Discrete fasteners of stiffness k_f at spacing l_f couple rail and
 slab; with N below half the number of fasteners on the ring, sum_j phi_a(x_j) phi_b(x_j) =
 (L / (2 l_f)) delta_ab, so the fastener coupling is diagonal in the mode index with modulus
-k_f / l_f (spec section 6). One mode a then couples only its own layers:
+k_f / l_f (docs/model.md, 'Cyclic model'). One mode a then couples only its own layers:
 
 * vertical group (4 layers): rail left, rail right, slab, tunnel (with participating soil mass)
   — fasteners rail–slab, slab–segment layer slab–tunnel, soil spring tunnel–ground;
@@ -91,7 +91,7 @@ def shape_functions(basis: int, length_m: float, n_harmonics: int, x: np.ndarray
 
 
 def default_harmonics(length_m: float, fastener_spacing_m: float) -> int:
-    """Largest N with N < M/2, M = number of fasteners on the ring (spec section 6)."""
+    """Largest N with N < M/2, M = number of fasteners on the ring (docs/model.md, 'Cyclic model')."""
     m = int(round(length_m / fastener_spacing_m))
     return max(1, (m - 1) // 2)
 

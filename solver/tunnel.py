@@ -3,7 +3,7 @@
 The tunnel is an Euler beam with the equivalent bending stiffness of the jointed lining,
 ``EI_eq = eta * E_c * I_ring`` (``eta`` = joint stiffness factor < 1). Its foundation (distributed
 springs per metre of tunnel, vertical and lateral, and a participating soil mass per metre) is
-*computed* from the soil layers (spec section 4) by a 2D plane-strain finite-element model of the
+*computed* from the soil layers (docs/model.md, 'Tunnel and soil') by a 2D plane-strain finite-element model of the
 tunnel cross-section (:func:`soil_support`):
 
 * domain: the published box cross-section (100 m wide x 40 m deep), layers horizontal, each with
@@ -30,7 +30,7 @@ tunnel cross-section (:func:`soil_support`):
 The checks of the FE model (a rigid disc in a clamped annulus, closed form and FE; Vesic's
 estimate) are test code: ``tests/analytical/tunnel_support.py``, ``tests/reference/fe_annulus.py``.
 
-Default result (spec soil table, TunnelSection(), mesh 0.3 m, ~0.2 s): k_v = 6.69e6 and
+Default result (the published soil table, TunnelSection(), mesh 0.3 m, ~0.2 s): k_v = 6.69e6 and
 k_h = 6.86e6 N/m per m (2.4x the Vesic surface-beam estimate), dominant modes 0.386 Hz vertical
 (= the soil column's P-wave mode V_p / 4H) and 0.348 Hz lateral, hence participating soil masses
 1.11e6 / 1.41e6 kg/m (about 47x / 59x the 23.8 t/m ring): the foundation represents the whole
@@ -93,7 +93,7 @@ class SoilLayer:
         return self.youngs_modulus_Pa / (2.0 * (1.0 + self.poisson))
 
 
-# Source: /work/shared/spec/solver.md section 4 (soil table of the published 3D model, top down;
+# Source: Niu et al. 2024, soil table of the published 3D model (docs/model.md, 'Tunnel and soil'), top down;
 # density g/cm^3 -> x1000 kg/m^3, E kPa -> x1000 Pa). Total thickness 40 m = the box depth.
 DEFAULT_SOIL_LAYERS: tuple[SoilLayer, ...] = (
     SoilLayer(5.0, 1800.0, 7.0e6, 0.32, "silty fine sand"),
@@ -106,10 +106,10 @@ DEFAULT_SOIL_LAYERS: tuple[SoilLayer, ...] = (
 
 @dataclass(frozen=True)
 class TunnelSection:
-    """Segment-ring cross-section of the shield tunnel (spec section 4).
+    """Segment-ring cross-section of the shield tunnel (docs/model.md, 'Tunnel and soil').
 
     ``axis_depth_m`` = 15.0 m is an ASSUMPTION (typical for a Shanghai metro shield tunnel:
-    ~10-11 m of cover over an 8.3 m ring; the spec gives no depth). ``joint_stiffness_factor``
+    ~10-11 m of cover over an 8.3 m ring; the published study gives no depth). ``joint_stiffness_factor``
     eta = 0.15 is a *typical* value: equivalent-continuum models of segmental linings (Shiba et
     al. 1988 and later work on Shanghai metro tunnels) give a longitudinal bending-stiffness
     efficiency well below 1, of order 0.1-0.3, because the circumferential joints open in

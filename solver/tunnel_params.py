@@ -1,8 +1,9 @@
 """Parameters of the shield tunnel and the soil around it, and the beam-on-foundation they yield.
 
-The segment geometry and the soil layer table are the spec's (section 4); the foundation
-stiffness and participating mass are computed from them by :func:`solver.tunnel.soil_support`
-(a plane-strain FE model of the cross-section), never typed in.
+The segment geometry and the soil layer table are the published case study's (Niu et al. 2024;
+docs/model.md, 'Tunnel and soil'); the foundation stiffness and participating mass are computed
+from them by :func:`solver.tunnel.soil_support` (a plane-strain FE model of the cross-section),
+never typed in.
 """
 
 from __future__ import annotations

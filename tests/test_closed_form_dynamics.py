@@ -1,4 +1,4 @@
-"""Closed-form verification of the integrator (spec section 9, checks 2, 3, 4, 6).
+"""Closed-form verification of the integrator (docs/model.md, 'Closed-form checks', checks 2, 3, 4, 6).
 
 The test-only kernels here (tests/reference/kernels.py) run the solver's own Zhai update
 (:func:`solver.kernel.zhai_step`) and mode shapes; the production ``simulate_kernel`` itself is
@@ -172,7 +172,7 @@ def test_sdof_damped_free_decay_matches_closed_form():
 
 
 # =========================================================================== 2. quarter car (9.4)
-# Metro quarter car: body share per wheel m_c/8, unsprung m_t/4 + m_w/2 (spec section 3),
+# Metro quarter car: body share per wheel m_c/8, unsprung m_t/4 + m_w/2 (docs/model.md, 'Vehicle'),
 # suspension 0.25 MN/m and 20 kN s/m (body bounce ~1 Hz, ~26 % damping), contact spring the
 # linearised Hertz stiffness 1.5 P0^(1/3) / G at R = 0.42 m (~1.2 GN/m).
 QC_MS = 48_800.0 / 8.0
@@ -215,7 +215,7 @@ def _harmonic_fit(t, y, om):
 def test_quarter_car_steady_amplitude_matches_transfer_function(f_hz):
     """Sprung (and unsprung) steady amplitude and phase, fitted over periods 20-25, against the
     complex transfer function H_s(omega) r0 (1 %); the base moves as r = r0 sin(omega t)."""
-    assert 0.8 < QC_F_BODY < 1.2  # spec section 3 body bounce band
+    assert 0.8 < QC_F_BODY < 1.2  # docs/model.md, 'Vehicle' body bounce band
     t, x, om = _quarter_car_response(f_hz)
     T = 2.0 * math.pi / om
     win = t >= 20.0 * T

@@ -4,7 +4,7 @@ The contact rows (z_w + s b phi_w, y_w - r0 phi_w, r0 beta - s b psi, psi), the 
 its linearisation k_H = 3/2 P0^(1/3) / G are defined once and used by the model (static
 equilibrium, stability limit), the time-stepping kernel and the fast evaluator. Each test below
 checks one user against the helper by behaviour: what it computes equals what the helper gives,
-and the helper itself against the formulas of spec section 6 typed here independently.
+and the helper itself against the formulas of docs/model.md, 'Contact' typed here independently.
 """
 
 from __future__ import annotations

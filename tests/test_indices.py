@@ -1,4 +1,4 @@
-"""Tests for solver.indices (spec section 7)."""
+"""Tests for solver.indices (docs/model.md, 'Indices and limits')."""
 from __future__ import annotations
 
 import numpy as np
@@ -25,7 +25,7 @@ def test_limits_and_filter_constants():
 
 # --- Sperling -----------------------------------------------------------------------------
 def test_sperling_single_reference_values():
-    # spec section 7 checks
+    # docs/model.md, 'Indices and limits' checks
     assert round(float(sperling_single(1.0, 1.0, "vertical")), 3) == 3.188
     assert round(float(sperling_single(1.0, 1.0, "lateral")), 3) == 3.488
     assert round(float(sperling_single(0.5, 5.0, "vertical")), 3) == 3.041

@@ -1,4 +1,4 @@
-"""Tests for solver.irregularity (spec section 5)."""
+"""Tests for solver.irregularity (docs/model.md, 'Track irregularity')."""
 from __future__ import annotations
 
 import dataclasses
@@ -66,7 +66,7 @@ def test_spectrum_bad_input():
 
 
 def test_analytic_rms_reference():
-    # spec section 5: low interference, 1-80 m: vertical 2.07 mm, alignment 1.50 mm
+    # docs/model.md, 'Track irregularity': low interference, 1-80 m: vertical 2.07 mm, alignment 1.50 mm
     assert rms_german("vertical", "low", 1.0, 80.0) == pytest.approx(2.07e-3, rel=0.01)
     assert rms_german("alignment", "german-low", 1.0, 80.0) == pytest.approx(1.50e-3, rel=0.01)
     for comp in ("vertical", "alignment", "cross_level", "gauge"):

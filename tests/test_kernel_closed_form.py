@@ -1,5 +1,5 @@
 """The production kernel (:func:`solver.kernel.simulate_kernel`, the one every simulation runs)
-against the Winkler-beam closed forms of spec section 9 (checks 1 and 2).
+against the Winkler-beam closed forms of docs/model.md, 'Closed-form checks' (checks 1 and 2).
 
 The kernel is generic in its inputs: here the track is two uncoupled rails (layers 0 and 1),
 each a CHN60 beam on a continuous Winkler bed (60 MN/m per 0.6 m) on the 120 m periodic ring

@@ -7,7 +7,7 @@
 * The equivalent conicity is an assumption (the spec gives no value), tagged [A] with its
   reasoning, not [S].
 * The car's [H] values are tagged as assumed and lie inside the spec's typical ranges
-  (spec section 3).
+  (docs/model.md, 'Vehicle').
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def test_conicity_tagged_as_assumption_with_reasoning():
     assert "[A]" in text and "[S" not in text
     assert "gives no value" in text and "1:20" in text
     assert ContactParams().conicity == 0.05
-    # friction keeps the spec's "typical" tag (spec section 6: friction 0.3 *typical*)
+    # friction keeps the spec's "typical" tag (docs/model.md, 'Contact': friction 0.3 *typical*)
     assert "Friction coefficient 0.3 [S, typical]" in " ".join(ContactParams.__doc__.split())
 
 
@@ -74,7 +74,7 @@ def test_car_citation_is_honest():
     assert "10.1155/2020/1584624" in h and "could not be checked" in h
 
 
-# spec section 3, typical metro values (per axle box / per side)
+# docs/model.md, 'Vehicle', typical metro values (per axle box / per side)
 SPEC_TYPICAL = {
     "primary_kz_N_m": (1.2e6, 2.5e6),
     "primary_cz_Ns_m": (10e3, 30e3),

@@ -1,5 +1,5 @@
-"""The settlement process against the calibration of spec section 2 (300 lines per preset,
-10 years, 1.2 km, do-nothing): trough depths and the deepest point of each line."""
+"""The settlement process against the calibration of docs/environment.md, 'Settlement growth and
+monitoring' (300 lines per preset, 10 years, 1.2 km, do-nothing): trough depths and the deepest point of each line."""
 
 from __future__ import annotations
 

@@ -139,7 +139,7 @@ def test_comfort_threshold_falls_with_speed(table):
     d110 = table.cell(110, 20).depth("comfort")
     assert d80 is not None and d110 is not None
     assert d110 <= d80
-    # safety is far above comfort: not reached up to 0.1 m (spec section 8)
+    # safety is far above comfort: not reached up to 0.1 m (docs/model.md, 'What the published study reports')
     assert table.summary()["safety"] == {"80": {"20": None}, "110": {"20": None}}
     rows = [ln.split() for ln in table.format_text().splitlines() if ln.strip().startswith("20")]
     assert rows[0][-1] != "-" and rows[1][1:] == ["-", "-"]  # comfort found, safety a dash

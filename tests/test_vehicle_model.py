@@ -12,7 +12,7 @@ from solver.params import ModelParams, VehicleParams
 from solver.simulate import cosine_trough, run, simulate
 from solver.vehicle import DOF_PER_CAR, assemble_vehicle, dof_names, vertical_frequencies_fixed_wheels
 
-# Reference set of spec section 3 (high-speed power car, per side / per axle box). The
+# Reference set of docs/model.md, 'Vehicle' (high-speed power car, per side / per axle box). The
 # reference figures come from a planar model: suspension heights set to zero.
 REFERENCE_CAR = VehicleParams(
     car_body_mass_kg=59364.2, car_body_pitch_inertia_kgm2=1.723e6, bogie_mass_kg=5630.8,

@@ -1,4 +1,5 @@
-"""Costs of one step (spec ``environment.md`` sections 3 and 5), pure functions, CNY.
+"""Costs of one step (docs/environment.md, 'Actions and works' and 'Reward, costs and incidents'), pure
+functions, CNY.
 
 Delay of one train through a restriction zone of length L_z at v_r below the line speed v0:
 

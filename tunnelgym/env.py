@@ -121,7 +121,8 @@ class TunnelMaintenanceEnv(gym.Env):
     ``works`` (shimming per 10 m cell touched; grouting per 10 m cell lifted plus, at the
     shimming price, each 10 m cell whose shims the readjustment changed; at least one cell per
     ordered work; plus the monthly survey of the line), ``delay`` (restriction zones: the
-    spec's running-time formula x trains x (passengers x value of time + train-hour cost)),
+    running-time formula of docs/environment.md, 'Reward, costs and incidents', x trains
+    x (passengers x value of time + train-hour cost)),
     ``comfort`` (every passenger passage through a section whose car-body acceleration exceeds
     its limit) and ``safety``. A section whose true wheel unloading or Q/P exceeds its limit at
     its running speed, or where contact is lost, has an *incident*, priced as the operator's

@@ -3,7 +3,8 @@
 A scenario is a nested mapping of sections (``line``, ``regional``, ``troughs``, ``hotspots``,
 ``events``, ``feedback``, ``monitoring``, ``speeds``, ``works``, ``costs``, ``safety``,
 ``model``). Every default lives in ``tunnelgym/scenarios/default.yaml`` (each value there with
-its source: ``[spec]`` = ``shared/spec/environment.md``, ``[A]`` = an engineering assumption);
+its source: ``[spec N]`` = section N of ``docs/environment.md``, ``[spec/solver N]`` = section N of
+``docs/model.md``, ``[A]`` = an engineering assumption; ``docs/scenario_fields.md`` lists them);
 the presets next to it (``published``, ``soft_clay``, ``stable``) and user files only override
 fields. A file may name a preset to start from with ``base: <preset>``.
 

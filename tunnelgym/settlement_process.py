@@ -1,4 +1,5 @@
-"""Settlement growth along the line, month by month (spec ``environment.md`` section 2).
+"""Settlement growth along the line, month by month (docs/environment.md, 'Settlement growth and
+monitoring').
 
 S(x, t) = R(x, t) + sum_k D_k(t) phi_k(x) - U(x, t), with
 

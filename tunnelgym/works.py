@@ -1,4 +1,4 @@
-"""Maintenance works on the line's arrays: fastener shimming and grouting (spec section 3).
+"""Maintenance works on the line's arrays: fastener shimming and grouting (docs/environment.md, 'Actions and works').
 
 Both act on the *true* state (a precise survey is part of every possession) and are confined to
 the section's grid points [i0, i1) plus a run-out or taper beyond its ends. Positive is downward:

@@ -6,9 +6,10 @@ thresholds) and returns a :class:`ResponseSurface`: the axes plus, per index, an
 (n_speeds, n_wavelengths, n_depths) (NaN where the run diverged), and boolean arrays
 ``contact_lost`` and ``diverged``. It saves to / loads from ``.npz`` or ``.json``.
 
-The published figures (spec section 8) are cuts of it: influence of amplitude (index vs depth,
-one curve per wavelength), of wavelength (index vs wavelength, one curve per speed) and of speed
-(index vs speed, one curve per wavelength); see :mod:`tunnelgym.plot_sweeps`.
+The published figures (docs/model.md, 'What the published study reports') are cuts of it:
+influence of amplitude (index vs depth, one curve per wavelength), of wavelength (index vs
+wavelength, one curve per speed) and of speed (index vs speed, one curve per wavelength); see
+:mod:`tunnelgym.plot_sweeps`.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ __all__ = ["SURFACE_INDICES", "SurfaceTask", "SurfaceCell", "surface_cell", "Res
            "compute_surface", "CACHE_NAMESPACE"]
 
 CACHE_NAMESPACE = "surfaces-v1"
-#: indices stored in a surface (all peaks after the 20 Hz low-pass, spec section 7)
+#: indices stored in a surface (all peaks after the 20 Hz low-pass, docs/model.md, 'Indices and limits')
 SURFACE_INDICES = ("car_body_acc_front", "car_body_acc_centre", "car_body_acc_rear",
                    "car_body_lateral_acc", "wheel_unloading", "derailment_coefficient",
                    "wheelset_lateral_force", "wheel_load_max", "wheel_load_min",

@@ -1,10 +1,10 @@
 """Settlement-depth thresholds of ride comfort and running safety, by root-finding on the solver.
 
 For a speed v and a trough wavelength s, the threshold of a limit is the smallest cosine-trough
-depth A (m) at which a peak index reaches its limit (spec section 7: car-body vertical
+depth A (m) at which a peak index reaches its limit (docs/model.md, 'Indices and limits': car-body vertical
 acceleration 1.3 m/s^2 for comfort; wheel unloading 0.6 and derailment coefficient 0.8 for
 safety). None where no depth up to ``max_depth_m`` reaches it (a dash in the published tables,
-spec section 8).
+docs/model.md, 'What the published study reports').
 
 Method ("first exceeded"), per (speed, wavelength, seed) cell:
 
@@ -116,7 +116,7 @@ def default_limits(comfort_index: str = "car_body_acc_front",
                    comfort_m_s2: float = ix.CAR_BODY_ACC_LIMIT_M_S2,
                    unloading: float = ix.WHEEL_UNLOADING_LIMIT,
                    derailment: float = ix.DERAILMENT_COEFFICIENT_LIMIT) -> tuple[Limit, ...]:
-    """The published limits (spec section 7): comfort, wheel unloading, derailment coefficient."""
+    """The published limits (docs/model.md, 'Indices and limits'): comfort, wheel unloading, derailment coefficient."""
     if comfort_index not in COMFORT_INDICES:
         raise ValueError(f"comfort_index={comfort_index!r} is out of range: must be one of "
                          f"{COMFORT_INDICES}")

@@ -1,4 +1,4 @@
-"""Closed forms for linear oscillators (spec section 9, checks 4 and 6).
+"""Closed forms for linear oscillators (docs/model.md, 'Closed-form checks', checks 4 and 6).
 
 * single degree of freedom m x'' + c x' + k x = 0: free response;
 * two-mass quarter car on a harmonic base r(t) = Re(R e^{i omega t}): complex transfer

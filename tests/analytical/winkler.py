@@ -1,4 +1,4 @@
-"""Closed forms for a beam on a Winkler foundation (spec section 9, checks 1 and 2).
+"""Closed forms for a beam on a Winkler foundation (docs/model.md, 'Closed-form checks', checks 1 and 2).
 
 k: foundation modulus (N/m per m), EI: bending stiffness (N m^2), m: mass per length (kg/m).
 Deflection positive in the load direction (downward).

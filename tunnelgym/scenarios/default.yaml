@@ -1,5 +1,6 @@
 # Every default of the maintenance environment, with its source.
-#   [spec] shared/spec/environment.md (published monitoring data and practice)
+#   [spec N]        docs/environment.md, section N (published monitoring data and practice)
+#   [spec/solver N] docs/model.md, section N (the solver's model and its published sources)
 #   [A]    engineering assumption (no source gave a number): change it for your line.
 # Presets and user files override fields of this file (`base: <preset>`, default: this one).
 name: default
@@ -27,7 +28,7 @@ regional:
 # lies around 60-150 mm and seldom beyond 300 mm [spec 2]. That point is the drift (~30 mm) plus the
 # deepest hotspot, F times the regular troughs' mean: the hotspots carry a large share of the mean and the
 # regular troughs are shallow. Undoing any one choice below (10 troughs per km, a 40 mm mean, F up to 10)
-# puts the median deepest point at 145-150 mm, the edge of the spec's range.
+# puts the median deepest point at 145-150 mm, the edge of the target range.
 troughs:
   per_km: 6.0                  # [A] a regular local trough every ~170 m (Poisson); 10 per km: median 150 mm
   shape: cosine                # [spec 2] full-wave cosine (gaussian allowed)

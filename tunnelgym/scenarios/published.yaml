@@ -1,11 +1,11 @@
-# The published case study (Niu et al. 2024, shared/spec/solver.md): its metro car (2.2 m
+# The published case study (Niu et al. 2024, docs/model.md): its metro car (2.2 m
 # wheelbase, 12.5 m bogie distance, 19 m car, 48.8 t body, 2.31 t bogie, 2.08 t wheelset), its
-# CHN60 rails on slab track and its 8.3 m / 7.5 m segment in the five-layer soil of the spec's
-# table. The car's suspension was not published: the scenario uses the parameter preset
-# `published_calibrated` (solver/presets/published_calibrated.yaml), the solver defaults with
-# the secondary vertical stiffness and damping fitted by `tunnelgym calibrate` to the study's
-# comfort thresholds (80 and 100 km/h). The published values below are stated on top of it
-# (they equal the defaults).
+# CHN60 rails on slab track and its 8.3 m / 7.5 m segment in the five-layer soil of the study's
+# table (docs/model.md, 'Tunnel and soil'). The car's suspension was not published: the scenario
+# uses the parameter preset `published_calibrated` (solver/presets/published_calibrated.yaml),
+# the solver defaults with the secondary vertical stiffness and damping fitted by `tunnelgym
+# calibrate` to the study's comfort thresholds (80 and 100 km/h). The published values below are
+# stated on top of it (they equal the defaults).
 base: default
 name: published
 description: >-
@@ -27,7 +27,7 @@ model:
     rail_Iy_m4: 3.217e-5
     rail_mass_kg_m: 60.64
     fastener_spacing_m: 0.6
-  tunnel:                       # segment ring and the soil layer table of the spec (section 4)
+  tunnel:                       # segment ring and the soil layer table of the study ([spec/solver 4])
     outer_diameter_m: 8.3
     inner_diameter_m: 7.5
     density_kg_m3: 2400.0

@@ -1,7 +1,7 @@
 # A fast-settling soft-clay line: Bangkok-like regional subsidence (10-20 mm/yr, [spec 2]), deeper
 # local troughs, more hotspots and events. Calibrated (docs/settlement_calibration.md, 300 lines): the
 # deepest point of a 1.2 km line reaches 150-300 mm in 10 years [spec 2] (median ~245 mm; the worst point
-# of an old soft-clay line reached 288 mm in 12.5 years). Values inside the spec's ranges, except where
+# of an old soft-clay line reached 288 mm in 12.5 years). Values inside the ranges of [spec 2], except where
 # a comment says otherwise.
 base: default
 name: soft_clay
@@ -20,4 +20,4 @@ hotspots:
   spacing_m: 200.0            # [spec 2] about one per 200-500 m, the dense end
 events:
   rate_per_km_year: 0.1       # [spec 2] 0.02-0.1 per km per year, the upper end
-  depth_median_m: 0.015       # [A] 1.5x the spec's median 10 mm (3-40 mm): softer ground, deeper events
+  depth_median_m: 0.015       # [A] 1.5x the median 10 mm of [spec 2] (3-40 mm): softer ground, deeper events

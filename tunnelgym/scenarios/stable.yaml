@@ -11,7 +11,7 @@ description: >-
 regional:
   rate_m_per_year: 0.0005     # [spec 2] 0-20 mm/yr, near the lower end
 troughs:
-  mean_depth_10y_m: 0.004     # [A] below the spec's 10-300 mm: a 10 mm mean puts the median deepest point at
+  mean_depth_10y_m: 0.004     # [A] below the 10-300 mm of [spec 2]: a 10 mm mean puts the median deepest point at
                               #     ~30 mm (overlapping troughs, a hotspot, the drift), 6 mm its 99th percentile
                               #     at ~36 mm
   cv_10y: 0.3                 # [spec 2] 0.3-0.5, the lower end
@@ -21,5 +21,5 @@ hotspots:
   factor_max: 3.0             # [spec 2] grow 3-10x faster, the lower end
 events:
   rate_per_km_year: 0.02      # [spec 2] 0.02-0.1 per km per year, the lower end
-  depth_median_m: 0.003       # [A] the spec's lower end 3 mm (of 3-40 mm) as the median: with the spec's
+  depth_median_m: 0.003       # [A] the lower end 3 mm (of 3-40 mm, [spec 2]) as the median: with the
                               #     median 10 mm the 99th percentile of the deepest point is ~42 mm
