@@ -26,7 +26,10 @@ nav:
       - Environment tour: notebooks/environment_tour.ipynb
       - Training PPO: notebooks/training_ppo.ipynb
       - What-if plan: notebooks/whatif_plan.ipynb
+  - Results: results.md
   - Command line: cli.md
+  - Testing: testing.md
+  - Speed: speed.md
   - API reference:
       - solver: api/solver.md
       - tunnelgym: api/tunnelgym.md

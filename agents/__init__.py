@@ -1,5 +1,5 @@
 """Maintenance agents built on tunnelgym (heuristics, optimised heuristic, PPO baselines,
-evaluation); see the README for what exists so far."""
+evaluation); see docs/agents.md for what exists."""
 
 from .evaluation import EpisodeStats, evaluate_policy_episodes, paired_difference, summarize
 from .heuristics import (

@@ -40,7 +40,7 @@ POLICY_NAME = "ResidualPolicy"
 ARCHITECTURE = "residual"
 DEFAULT_PRIOR_LOGIT = 3.0
 """Initial ``c``: the teacher's choice keeps 87-91 % of a component's probability at the start
-(the value of the standard-env runs in the README; 4 kept PPO on the teacher for 200k steps)."""
+(measured on standard-env runs; 4 kept PPO on the teacher for 200k steps)."""
 
 
 def teacher_spec(name_or_spec: Any) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""Speed of training and evaluation (prints Markdown tables for the README).
+"""Speed of training and evaluation (prints Markdown tables for docs/speed.md).
 
 * PPO / MaskablePPO training throughput: env steps per second of ``model.learn`` with K envs
   (DummyVecEnv in one process, and SubprocVecEnv), against the baseline of the same K envs

@@ -1,4 +1,4 @@
-"""Speed of the maintenance environments (prints Markdown tables for the README).
+"""Speed of the maintenance environments (prints Markdown tables for docs/speed.md).
 
 * steps per second on one core with the fast evaluator, Small / standard / Large ids, random
   actions (works included), and the share of a step spent in the evaluator and in the

@@ -1,36 +1,47 @@
-"""The README's generated CLI tour is the parsers' own help, and every option states its default."""
+"""The CLI reference page (docs/cli.md, the one generated copy of the help texts) is the
+parsers' own help, and every option states its default."""
 
 import argparse
 from pathlib import Path
 
-import pytest
-
 from tunnelgym import cli_help
 from tunnelgym.cli import COMMANDS, build_parser
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+PAGE = ROOT / cli_help.PAGE
 
 
-def test_readme_block_is_the_current_help():
-    assert cli_help.main(["--check", str(README)]) == 0
-    block = cli_help.markdown()
+def test_page_is_the_current_help():
+    assert cli_help.main(["--check", str(PAGE)]) == 0
+    page = cli_help.markdown()
     for name in COMMANDS:
-        assert f"<code>tunnelgym {name} --help</code>" in block
-    assert "usage: tunnelgym simulate" in block and "running speed (km/h" in block
+        assert f"## `tunnelgym {name}`" in page
+    assert "usage: tunnelgym simulate" in page and "running speed (km/h" in page
+    # the README carries no copy of the help texts
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "usage: tunnelgym" not in readme and "docs/cli.md" in readme
 
 
-def test_check_fails_on_a_stale_block_and_write_repairs_it(tmp_path, capsys):
-    text = README.read_text()
-    stale = tmp_path / "README.md"
-    stale.write_text(text.replace("running speed (km/h", "running speed (mph", 1))
+def test_check_fails_on_a_stale_page_and_write_repairs_it(tmp_path, capsys):
+    text = PAGE.read_text(encoding="utf-8")
+    stale = tmp_path / "cli.md"
+    stale.write_text(text.replace("running speed (km/h", "running speed (mph", 1), encoding="utf-8")
     assert cli_help.main(["--check", str(stale)]) == 1
     assert "out of date" in capsys.readouterr().err
     assert cli_help.main(["--write", str(stale)]) == 0
-    assert stale.read_text() == text
-    (tmp_path / "bare.md").write_text("# no block\n")
-    assert cli_help.main(["--check", str(tmp_path / "bare.md")]) == 2
-    with pytest.raises(ValueError, match="no generated CLI block"):
-        cli_help.replace_block("text", "block")
+    assert stale.read_text(encoding="utf-8") == text
+    assert cli_help.main(["--check", str(tmp_path / "missing.md")]) == 1
+
+
+def test_every_command_has_help():
+    texts = dict(cli_help.help_texts())
+    assert list(texts) == ["tunnelgym"] + [f"tunnelgym {name}" for name in COMMANDS]
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    described = {a.dest: a.help for a in sub._choices_actions}
+    for name in COMMANDS:
+        assert described.get(name), f"`tunnelgym {name}` has no one-line help"
+        assert texts[f"tunnelgym {name}"].startswith(f"usage: tunnelgym {name}")
 
 
 def test_every_option_with_a_default_says_so():

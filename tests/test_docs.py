@@ -31,8 +31,8 @@ def test_site_builds_strict(tmp_path):
     r = _run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)])
     assert r.returncode == 0, f"mkdocs build --strict failed (exit {r.returncode}):\n{r.stdout}\n{r.stderr}"
     for page in ("index.html", "model.html", "environment.html", "scenario_fields.html", "cli.html",
-                 "agents.html", "calibration.html", "settlement_calibration.html", "api/solver.html",
-                 "api/tunnelgym.html", "api/agents.html"):
+                 "agents.html", "calibration.html", "settlement_calibration.html", "testing.html", "speed.html",
+                 "api/solver.html", "api/tunnelgym.html", "api/agents.html"):
         assert (site / page).is_file(), page
     # every notebook is rendered from notebooks/, as saved (with its outputs), none copied into docs/
     for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
