@@ -86,6 +86,12 @@ def _check_int(name: str, value: Any, low: int) -> int:
 _PASSIVE_WRAPPERS = (TimeLimit, OrderEnforcing, PassiveEnvChecker)
 
 
+def full_env_id(env_id: str) -> str:
+    """``env_id`` with its module prefix (``"tunnelgym:" + env_id``, unless it has one): ``gym.make``
+    imports the module first, which registers the ids in a fresh (spawned or remote) worker."""
+    return env_id if ":" in env_id else "tunnelgym:" + env_id
+
+
 def _direct_stepping(env: gym.Env) -> tuple[bool, int | None]:
     """Whether ``env`` is a :class:`~tunnelgym.env.TunnelMaintenanceEnv` under only the passive
     wrappers of ``gymnasium.make`` (time limit, order enforcing, passive checker), so its base

@@ -628,5 +628,20 @@ def make_heuristic(name: str, env: Any, **params: float) -> HeuristicPolicy:
     return cls.for_env(env, **params)
 
 
+def heuristic_data(data: Any, what: str = "teacher") -> dict[str, Any]:
+    """``{"heuristic": name, "params": {...}}`` (a fresh copy) of a heuristic given as plain data, the
+    form a residual policy keeps its teacher in (``what`` names it in the errors); ``ValueError`` for
+    an unknown heuristic, ``TypeError`` for anything but a mapping (a teacher given by name is
+    resolved by :func:`agents.policy_spec.teacher_spec`)."""
+    if not isinstance(data, dict):
+        raise TypeError(f"{what}={data!r} is invalid: must be a mapping {{'heuristic': name, 'params': {{...}}}} "
+                        "(a name or file is resolved by agents.policy_spec.teacher_spec)")
+    spec = {"heuristic": data.get("heuristic"), "params": dict(data.get("params") or {})}
+    if spec["heuristic"] not in HEURISTICS:
+        raise ValueError(f"{what} heuristic {spec['heuristic']!r} is unknown: must be one of {sorted(HEURISTICS)}")
+    return spec
+
+
 __all__ = ["HeuristicPolicy", "DoNothing", "SpeedRestrictionOnExceedance", "ThresholdMaintenance",
-           "PreventiveGrouting", "PracticeRules", "IndexGuard", "HEURISTICS", "make_heuristic", "FEATURE_NAMES"]
+           "PreventiveGrouting", "PracticeRules", "IndexGuard", "HEURISTICS", "make_heuristic", "heuristic_data",
+           "FEATURE_NAMES"]

@@ -64,17 +64,17 @@ import math
 import os
 import socket
 import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from solver.atomic_io import atomic_write_text
 from solver.sweeps.parallel import blas_threads, chunk
-from tunnelgym import retired_id_message
 
-from .heuristics import HEURISTICS, HeuristicPolicy, make_heuristic
+from .evaluation import evaluate_policy_episodes, full_env_id, paired_difference, summarize
+from .heuristics import HEURISTICS, make_heuristic
+from .parallel_evaluation import evaluate_parallel
+from .policy_spec import PolicySpec
+from .tuned_heuristic import FORMAT, FORMATS, OptimisationResult
 
 __all__ = ["OptimisationResult", "optimise_heuristic", "evaluate_params", "check_seed_sets", "SAMPLERS",
            "ORDER_CONSTRAINTS", "FORMAT", "FORMATS", "BENCHMARK_SEEDS", "TRAINING_EVAL_SEED",
@@ -82,9 +82,6 @@ __all__ = ["OptimisationResult", "optimise_heuristic", "evaluate_params", "check
 
 SAMPLERS = ("tpe", "cmaes")
 NEVER_SEARCHED = ("capacity",)
-FORMAT = "tunnelgym-optimised-heuristic/2"
-#: formats :meth:`OptimisationResult.from_json` reads (version 1: without validation, which is None)
-FORMATS = ("tunnelgym-optimised-heuristic/1", FORMAT)
 
 #: the benchmark's reset seeds (``tunnelgym bench --seed 1000 --episodes 1000``, results/)
 BENCHMARK_SEEDS = range(1000, 2000)
@@ -109,10 +106,6 @@ ORDER_CONSTRAINTS: dict[str, tuple[tuple[str, ...], ...]] = {
 }
 
 
-def _full_env_id(env_id: str) -> str:
-    return env_id if ":" in env_id else "tunnelgym:" + env_id
-
-
 def _episode_costs(task: tuple) -> list[float]:
     """Task: per-episode costs of heuristic ``name`` with ``params`` on seeds ``start .. start+count-1``.
 
@@ -120,11 +113,9 @@ def _episode_costs(task: tuple) -> list[float]:
     """
     import gymnasium as gym
 
-    from .evaluation import evaluate_policy_episodes
-
     name, env_id, env_kwargs, params, start, count = task
     with blas_threads(1):
-        env = gym.make(_full_env_id(env_id), **env_kwargs)
+        env = gym.make(full_env_id(env_id), **env_kwargs)
         try:
             policy = make_heuristic(name, env, **params)
         except BaseException:
@@ -233,121 +224,13 @@ def _repair(name: str, params: dict[str, float], searched: Sequence[str]) -> dic
     return p
 
 
-@dataclass
-class OptimisationResult:
-    """Outcome of :func:`optimise_heuristic` (plain data; JSON round trip with to/from_json).
-
-    ``best_params`` / ``default_params`` are full parameter sets (searched and fixed ones);
-    ``trials`` lists every trial in order as ``{"number", "params", "mean_cost", "state"}``
-    (``params`` = the searched parameters as evaluated, ``mean_cost`` None for a pruned trial, or
-    one another process of a shared study is still running).
-
-    ``tuning`` and ``validation``: ``{"best": summary, "default": summary}`` on the tuning seeds
-    and on the validation seeds ``validation_seed ..`` (``validation_episodes`` of them), a summary
-    holding the keys :data:`SUMMARY_KEYS` of :func:`agents.evaluation.summarize` (an undefined
-    interval, of one episode, is None); ``validation`` adds ``"difference"``, the paired
-    difference best - defaults on the validation seeds of ``"cost"`` and ``"safety_incidents"``
-    (``{"mean", "se", "ci_low", "ci_high", "n_episodes"}`` each). Both are None in a file of
-    format version 1, ``validation`` also when no validation episodes were asked for.
-    ``study_name``: the optuna study's name in a shared storage (None: in memory).
-    """
-
-    heuristic: str
-    env_id: str
-    env_kwargs: dict
-    seed: int
-    n_episodes: int
-    n_trials: int
-    sampler: str
-    searched: list[str]
-    best_params: dict[str, float]
-    best_value: float
-    default_params: dict[str, float]
-    default_value: float
-    trials: list[dict[str, Any]] = field(default_factory=list)
-    validation_seed: int | None = None
-    validation_episodes: int = 0
-    tuning: dict[str, Any] | None = None
-    validation: dict[str, Any] | None = None
-    study_name: str | None = None
-
-    @property
-    def episode_seeds(self) -> list[int]:
-        return list(range(self.seed, self.seed + self.n_episodes))
-
-    @property
-    def validation_seeds(self) -> list[int]:
-        if self.validation_seed is None:
-            return []
-        return list(range(self.validation_seed, self.validation_seed + self.validation_episodes))
-
-    @property
-    def improvement(self) -> float:
-        """``default_value - best_value`` (>= 0)."""
-        return self.default_value - self.best_value
-
-    @property
-    def validation_within_tuning_ci(self) -> bool | None:
-        """Whether the best parameters' mean validation cost lies within the 95 % CI of their
-        tuning cost (None without validation or without a tuning CI)."""
-        if not self.validation or not self.tuning:
-            return None
-        lo, hi = self.tuning["best"]["ci_low"], self.tuning["best"]["ci_high"]
-        if lo is None or hi is None:
-            return None
-        return bool(lo <= self.validation["best"]["mean_cost"] <= hi)
-
-    def policy(self, env: Any) -> HeuristicPolicy:
-        """The tuned heuristic for ``env``'s spaces."""
-        return make_heuristic(self.heuristic, env, **self.best_params)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"format": FORMAT, **asdict(self)}
-
-    def to_json(self, path: str | os.PathLike | None = None) -> str:
-        """The result as JSON text; written atomically to ``path`` when given."""
-        text = json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
-        if path is not None:
-            atomic_write_text(path, text)
-        return text
-
-    @classmethod
-    def from_json(cls, source: str | os.PathLike) -> "OptimisationResult":
-        """From JSON text (a string starting with ``{``) or a file path."""
-        if isinstance(source, str) and source.lstrip().startswith("{"):
-            text = source
-        else:
-            text = Path(source).read_text(encoding="utf-8")
-        data = json.loads(text)
-        if not isinstance(data, dict) or data.get("format") not in FORMATS:
-            got = data.get("format") if isinstance(data, dict) else None
-            raise ValueError(f"not an optimised-heuristic file: format {got!r} must be one of {list(FORMATS)}")
-        data.pop("format")
-        known = set(cls.__dataclass_fields__)
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"optimised-heuristic file has unknown field(s) {unknown}: allowed are {sorted(known)}")
-        if data.get("heuristic") not in HEURISTICS:
-            raise ValueError(f"unknown heuristic {data.get('heuristic')!r}: must be one of {sorted(HEURISTICS)}")
-        retired = retired_id_message(data.get("env_id", ""))
-        if retired is not None:
-            raise ValueError(f"optimised-heuristic file is refused: {retired}")
-        res = cls(**data)
-        HEURISTICS[res.heuristic]._validate(res.best_params)
-        return res
-
-
 def _summary(stats: Any, seed: int) -> dict[str, Any]:
     """:data:`SUMMARY_KEYS` of :func:`agents.evaluation.summarize` (NaN as None, for JSON)."""
-    from .evaluation import summarize
-
     s = summarize(stats, seed=seed)
     return {k: _finite_or_none(s[k]) for k in SUMMARY_KEYS}
 
 
 def _difference(a: Any, b: Any, metric: str, seed: int) -> dict[str, Any]:
-    from .evaluation import paired_difference
-
     d = paired_difference(a, b, metric, seed=seed)
     return {k: _finite_or_none(d[k]) for k in ("mean", "se", "ci_low", "ci_high", "n_episodes")}
 
@@ -363,9 +246,6 @@ def _finite_or_none(v: Any) -> Any:
 def _evaluate_stats(name: str, env_id: str, env_kwargs: dict, params: dict[str, float], n_episodes: int,
                     seed: int, executor: Any) -> Any:
     """Per-episode :class:`~agents.evaluation.EpisodeStats` of heuristic ``name`` with ``params``."""
-    from .parallel_evaluation import evaluate_parallel
-    from .policy_spec import PolicySpec
-
     spec = PolicySpec("heuristic", name, params=dict(params), heuristic=name)
     return evaluate_parallel(spec, env_id, n_episodes, seed, env_kwargs, executor)
 

@@ -34,8 +34,7 @@ import numpy as np
 
 from solver.sweeps.parallel import blas_threads, chunk, executor_kind, run_tasks
 
-from .evaluation import METRICS, EpisodeStats, evaluate_on_env
-from .optimise import _full_env_id
+from .evaluation import METRICS, EpisodeStats, evaluate_on_env, full_env_id
 from .policy_spec import PolicySpec
 
 
@@ -117,7 +116,7 @@ def _chunk_env(env_id: str, env_kwargs: dict, reuse: bool) -> Iterator[Any]:
             if idle:
                 env = idle.pop()
     if env is None:
-        env = gym.make(_full_env_id(env_id), **env_kwargs)
+        env = gym.make(full_env_id(env_id), **env_kwargs)
     done = False
     try:
         yield env

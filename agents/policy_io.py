@@ -44,6 +44,9 @@ import numpy as np
 
 from tunnelgym import retired_id_message
 
+from .architectures import architecture_of, policy_class
+from .heuristics import heuristic_data
+
 FORMAT = "tunnelgym-policy"
 FORMAT_VERSION = 1
 ALGOS = ("ppo", "maskable-ppo")
@@ -112,8 +115,6 @@ def _algo_of(model: Any) -> str:
 
 
 def _architecture_of(pol: Any) -> str:
-    from .architectures import architecture_of
-
     return architecture_of(pol)
 
 
@@ -314,17 +315,13 @@ def load_policy(path: str | os.PathLike, env: Any = None) -> SavedPolicy:
     act_space = spaces.MultiDiscrete(nvec)
     kwargs = dict(net_arch=meta["net_arch"], activation_fn=getattr(torch.nn, ACTIVATIONS[meta["activation"]]),
                   share_features_extractor=bool(meta.get("share_features_extractor", True)))
-    from .architectures import policy_class
-
     try:
         cls = policy_class(meta["algo"], meta.get("architecture", "mlp"))
     except ValueError as exc:
         raise PolicyFileError(f"{where}: {exc}") from None
     if meta.get("architecture") == "residual":
-        from .residual_policy import teacher_spec
-
         try:
-            kwargs["teacher"] = teacher_spec(meta.get("teacher"))
+            kwargs["teacher"] = heuristic_data(meta.get("teacher"))
         except (TypeError, ValueError, AttributeError) as exc:
             raise PolicyFileError(f"{where}: teacher={meta.get('teacher')!r} is invalid ({exc})") from None
     try:

@@ -6,7 +6,7 @@
   with parameters after a colon, ``NAME:key=value:key=value`` (``speed-restriction:fraction=0.95``;
   each parameter checked against the heuristic's ranges);
 * a shipped policy name of :func:`shipped_policies` (files in ``agents/policies/``);
-* a JSON file: an optimised heuristic (:class:`agents.optimise.OptimisationResult`, format
+* a JSON file: an optimised heuristic (:class:`agents.tuned_heuristic.OptimisationResult`, format
   ``tunnelgym-optimised-heuristic/1``) or a saved learnt policy (:mod:`agents.policy_io`, format
   ``tunnelgym-policy``), told apart by its ``format`` field.
 
@@ -23,7 +23,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .heuristics import HEURISTICS, make_heuristic
+from .heuristics import HEURISTICS, heuristic_data, make_heuristic
+from .policy_io import FORMAT as LEARNT_FORMAT
+from .policy_io import load_policy
+from .tuned_heuristic import FORMAT as OPTIMISED_FORMAT
+from .tuned_heuristic import OptimisationResult
 
 KINDS = ("heuristic", "learnt")
 
@@ -45,8 +49,6 @@ class PolicySpec:
             policy = make_heuristic(self.heuristic or self.name, env, **self.params)
             policy.name = self.name
             return policy
-        from .policy_io import load_policy
-
         policy = load_policy(self.path, env=env)
         policy.meta.setdefault("name", self.name)
         return policy
@@ -109,10 +111,6 @@ def _from_file(p: Path, shipped_name: str | None) -> PolicySpec:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"policy file {str(p)!r} is not valid JSON: {exc}") from None
     fmt = data.get("format") if isinstance(data, dict) else None
-    from .optimise import FORMAT as OPTIMISED_FORMAT
-    from .optimise import OptimisationResult
-    from .policy_io import FORMAT as LEARNT_FORMAT
-
     if fmt == OPTIMISED_FORMAT:
         res = OptimisationResult.from_json(p)
         name = shipped_name or f"{res.heuristic} (tuned: {p.name})"
@@ -123,4 +121,17 @@ def _from_file(p: Path, shipped_name: str | None) -> PolicySpec:
     raise ValueError(f"policy file {str(p)!r} has format {fmt!r}: must be {OPTIMISED_FORMAT!r} or {LEARNT_FORMAT!r}")
 
 
-__all__ = ["PolicySpec", "policy_spec", "shipped_policies", "KINDS"]
+def teacher_spec(name_or_spec: Any) -> dict[str, Any]:
+    """``{"heuristic": name, "params": {...}}`` of a residual policy's teacher
+    (:mod:`agents.residual_policy`, which takes it in this form) given by name (a heuristic, a tuned
+    heuristic shipped or in a file: the ``--policy`` forms) or already as such a dict."""
+    if isinstance(name_or_spec, dict):
+        return heuristic_data(name_or_spec)
+    ps = policy_spec(name_or_spec)
+    if ps.kind != "heuristic":
+        raise ValueError(f"teacher={name_or_spec!r} is a learnt policy: a residual policy's teacher must be "
+                         f"a heuristic or a tuned heuristic ({sorted(HEURISTICS)}, or their tuned files)")
+    return heuristic_data({"heuristic": ps.heuristic or ps.name, "params": {k: float(v) for k, v in ps.params.items()}})
+
+
+__all__ = ["PolicySpec", "policy_spec", "shipped_policies", "teacher_spec", "KINDS"]

@@ -22,7 +22,9 @@ batch the policy evaluates (~3 us per observation).
 selected by ``policy: ResidualPolicy`` with ``policy_kwargs: {teacher: NAME}`` in a hyperparameter
 file (``agents/hyperparams/maskable-ppo-residual.yml``); :mod:`agents.policy_io` saves them as
 ``architecture: "residual"`` with the teacher's heuristic name and parameters in the JSON, so a
-saved policy rebuilds its teacher without the env.
+saved policy rebuilds its teacher without the env. The classes take the teacher in that form,
+``teacher={"heuristic": name, "params": {...}}``; a name (any ``--policy`` form of a heuristic or a
+tuned heuristic) resolves to it with :func:`agents.policy_spec.teacher_spec`, as training does.
 """
 
 from __future__ import annotations
@@ -34,31 +36,13 @@ import numpy as np
 import torch as th
 from torch import nn
 
-from .heuristics import HEURISTICS, HeuristicPolicy
+from .heuristics import HEURISTICS, HeuristicPolicy, heuristic_data
 
 POLICY_NAME = "ResidualPolicy"
 ARCHITECTURE = "residual"
 DEFAULT_PRIOR_LOGIT = 3.0
 """Initial ``c``: the teacher's choice keeps 87-91 % of a component's probability at the start
 (measured on standard-env runs; 4 kept PPO on the teacher for 200k steps)."""
-
-
-def teacher_spec(name_or_spec: Any) -> dict[str, Any]:
-    """``{"heuristic": name, "params": {...}}`` of a teacher given by name (a heuristic, a tuned
-    heuristic shipped or in a file: the ``--policy`` forms) or already as such a dict."""
-    if isinstance(name_or_spec, dict):
-        spec = {"heuristic": name_or_spec.get("heuristic"), "params": dict(name_or_spec.get("params") or {})}
-    else:
-        from .policy_spec import policy_spec
-
-        ps = policy_spec(name_or_spec)
-        if ps.kind != "heuristic":
-            raise ValueError(f"teacher={name_or_spec!r} is a learnt policy: a residual policy's teacher must be "
-                             f"a heuristic or a tuned heuristic ({sorted(HEURISTICS)}, or their tuned files)")
-        spec = {"heuristic": ps.heuristic or ps.name, "params": {k: float(v) for k, v in ps.params.items()}}
-    if spec["heuristic"] not in HEURISTICS:
-        raise ValueError(f"teacher heuristic {spec['heuristic']!r} is unknown: must be one of {sorted(HEURISTICS)}")
-    return spec
 
 
 def check_raw_observations(normalize_kwargs: dict[str, Any] | None) -> None:
@@ -77,7 +61,7 @@ class _ResidualMixin:
             raise ValueError("policy: ResidualPolicy needs policy_kwargs.teacher (a heuristic or tuned heuristic)")
         if not (isinstance(prior_logit, (int, float)) and math.isfinite(prior_logit) and prior_logit >= 0):
             raise ValueError(f"prior_logit={prior_logit!r} is invalid: must be a finite number >= 0")
-        self._teacher_spec = teacher_spec(teacher)
+        self._teacher_spec = heuristic_data(teacher)
         self._prior_logit0 = float(prior_logit)
         self._masks: Any = None
         super().__init__(*args, **kwargs)  # type: ignore[call-arg]  (calls _build)
@@ -170,5 +154,5 @@ def is_residual(policy: Any) -> bool:
     return isinstance(policy, _ResidualMixin)
 
 
-__all__ = ["ResidualActorCriticPolicy", "MaskableResidualActorCriticPolicy", "teacher_spec",
-           "check_raw_observations", "is_residual", "POLICY_NAME", "ARCHITECTURE", "DEFAULT_PRIOR_LOGIT"]
+__all__ = ["ResidualActorCriticPolicy", "MaskableResidualActorCriticPolicy", "check_raw_observations", "is_residual",
+           "POLICY_NAME", "ARCHITECTURE", "DEFAULT_PRIOR_LOGIT"]

@@ -181,20 +181,6 @@ def is_section_policy(policy: Any) -> bool:
     return isinstance(policy, _SectionMixin)
 
 
-def policy_class(algo: str, architecture: str = ARCHITECTURE) -> type:
-    """:func:`agents.architectures.policy_class` (kept here for older imports)."""
-    from .architectures import policy_class as _policy_class
-
-    return _policy_class(algo, architecture)
-
-
-def architecture_of(policy: Any) -> str:
-    """:func:`agents.architectures.architecture_of` (kept here for older imports)."""
-    from .architectures import architecture_of as _architecture_of
-
-    return _architecture_of(policy)
-
-
 __all__ = ["SectionActorCriticPolicy", "MaskableSectionActorCriticPolicy", "SectionExtractor", "SectionHead",
-           "section_layout", "is_section_policy", "policy_class", "architecture_of", "POLICY_NAME",
+           "section_layout", "is_section_policy", "POLICY_NAME",
            "ARCHITECTURE"]

@@ -522,7 +522,8 @@ def train(algo: str, env_id: str, timesteps: int | None, seed: int, out_dir: str
     policy_kwargs = _policy_kwargs(hp.get("policy_kwargs"))
     norm_kw = _normalize_kwargs(hp.get("normalize", True))
     if policy_name == RESIDUAL_POLICY:
-        from .residual_policy import check_raw_observations, teacher_spec
+        from .policy_spec import teacher_spec
+        from .residual_policy import check_raw_observations
 
         check_raw_observations(norm_kw)
         policy_kwargs["teacher"] = teacher_spec(policy_kwargs.get("teacher"))  # a bad name fails here

@@ -77,13 +77,15 @@ from typing import Any
 
 import numpy as np
 
-from tunnelgym.env import WORKS_NAMES, WORKS_NONE
+from tunnelgym.env import REWARD_PARTS, WORKS_NAMES, WORKS_NONE
 from tunnelgym.json_output import json_safe as _json_safe
+
+from .whatif_plots import plot_whatif
 
 DEFAULT_ENV = "tunnelgym/TunnelMaintenanceSmall-v1"
 WORKS_CHOICES = WORKS_NAMES          # ("none", "shim", "grout"): works codes 0, 1, 2
 REST_SPEED = "rest"
-PARTS = ("works", "delay", "comfort", "safety")
+PARTS = REWARD_PARTS                 # the cost parts: the reward's, negated
 PLAN_KEYS = ("env", "n_sections", "horizon_months", "scenario", "rest", "description", "actions")
 ACTION_KEYS = ("month", "section", "works", "speed_kmh")
 FIGURES = ("settlement.png", "indices.png", "cost.png")
@@ -616,8 +618,6 @@ def write_outputs(result: WhatIfResult, out_dir: str | os.PathLike) -> dict[str,
     result.summary["files"] = {k: str(v) for k, v in files.items()}
     atomic_write_text(files["summary.json"],
                       json.dumps(_json_safe(result.summary), indent=1, allow_nan=False) + "\n")
-    from .whatif_plots import plot_whatif
-
     plot_whatif(result, out)
     return files
 

@@ -1,6 +1,9 @@
 """Figures of a what-if run (:func:`agents.whatif.run_whatif`): settlement growth with the speed
 limits and works (``settlement.png``), the indices against their limits (``indices.png``) and
-the cumulative cost by part (``cost.png``); matplotlib's Agg canvas, written atomically."""
+the cumulative cost by part (``cost.png``); matplotlib's Agg canvas, written atomically.
+
+The figures read a :class:`agents.whatif.WhatIfResult` by its fields (``rows``, ``summary``,
+``overridden``); this module imports nothing of :mod:`agents.whatif`, which writes them."""
 
 from __future__ import annotations
 
@@ -10,16 +13,16 @@ from typing import Any
 
 import numpy as np
 
-from .whatif import PARTS, WhatIfResult
+from tunnelgym.env import REWARD_PARTS
 
 
-def _series(result: WhatIfResult, key: str) -> np.ndarray:
+def _series(result: Any, key: str) -> np.ndarray:
     """(months, n_sections) array of a per-section column."""
     n = result.summary["n_sections"]
     return np.array([[r[f"s{i}_{key}"] for i in range(n)] for r in result.rows], float)
 
 
-def plot_whatif(result: WhatIfResult, out_dir: str | os.PathLike) -> None:
+def plot_whatif(result: Any, out_dir: str | os.PathLike) -> None:
     """The three figures (matplotlib Agg, atomic writes): settlement.png, indices.png, cost.png."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -89,7 +92,7 @@ def plot_whatif(result: WhatIfResult, out_dir: str | os.PathLike) -> None:
     fig = Figure(figsize=(9, 5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.subplots()
-    for p in PARTS:
+    for p in REWARD_PARTS:
         ax.plot(months, np.cumsum([r[f"cost_{p}"] for r in result.rows]), lw=1.3, label=p)
     ax.plot(months, [r["cost_cumulative"] for r in result.rows], color="k", lw=2.0, label="total")
     ax.set_xlabel("month")

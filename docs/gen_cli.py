@@ -1,8 +1,8 @@
 """The documentation's CLI reference, generated from the parsers.
 
-``python docs/gen_cli.py --out docs/cli.md`` writes the page :func:`tunnelgym.cli_help.markdown`
+``python docs/gen_cli.py --out docs/cli.md`` writes the page :func:`tunnelgym.cli.reference.markdown`
 renders (``tunnelgym --help`` and every subcommand's ``--help``, one section per command; the
-same as ``python -m tunnelgym.cli_help --write docs/cli.md``); ``--check docs/cli.md`` exits 1
+same as ``python -m tunnelgym.cli.reference --write docs/cli.md``); ``--check docs/cli.md`` exits 1
 when the page differs from what would be written (the test suite runs it). The build excludes
 this script from the site (``exclude_docs`` in mkdocs.yml).
 """
@@ -18,8 +18,8 @@ COMMAND = "python docs/gen_cli.py --out docs/cli.md"
 
 
 def markdown() -> str:
-    """The page, as :func:`tunnelgym.cli_help.markdown` renders it."""
-    from tunnelgym.cli_help import markdown as page
+    """The page, as :func:`tunnelgym.cli.reference.markdown` renders it."""
+    from tunnelgym.cli.reference import markdown as page
 
     return page()
 

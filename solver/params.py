@@ -34,9 +34,9 @@ from typing import Any
 import yaml
 
 from .atomic_io import atomic_write_text
-from .presets import PRESETS, load_preset
+from .presets import PRESETS, preset_dict
 from .tunnel_params import TunnelParams
-from .validation import check_int_range, check_nonnegative, check_positive, check_range, coerce_field
+from .validation import check_int_range, check_nonnegative, check_positive, check_range, coerce_fields
 
 GRAVITY_M_S2 = 9.81
 
@@ -333,13 +333,6 @@ def _section_classes() -> dict[str, type]:
             "tunnel": TunnelParams, "simulation": SimulationParams}
 
 
-def coerce_fields(cls: type, values: dict[str, Any], source: str) -> dict[str, Any]:
-    """``values`` checked field by field against ``cls``'s annotations (:func:`coerce_field`)."""
-    types = {f.name: f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
-             for f in fields(cls)}
-    return {k: coerce_field(f"{source}.{k}", v, types[k]) for k, v in values.items()}
-
-
 def params_to_dict(params: ModelParams) -> dict[str, Any]:
     """Plain nested dict of every parameter (YAML-serialisable)."""
     out: dict[str, Any] = {}
@@ -392,6 +385,12 @@ def params_from_dict(data: dict[str, Any], source: str = "parameters") -> ModelP
                              f"allowed: {sorted(names)}")
         kwargs[sec] = cls(**coerce_fields(cls, values, f"{source}: {sec}"))
     return ModelParams(**kwargs)
+
+
+def load_preset(name: str) -> ModelParams:
+    """The shipped parameter preset ``name`` (:mod:`solver.presets`) as :class:`ModelParams`
+    (validated); an unknown name raises ``ValueError`` listing the presets."""
+    return params_from_dict(preset_dict(name), source=f"parameter preset {name!r}")
 
 
 def load_params(source: str | os.PathLike, *, what: str = "params") -> ModelParams:

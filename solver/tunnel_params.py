@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from .tunnel import DEFAULT_SOIL_LAYERS, SoilLayer, SoilSupport, TunnelSection, soil_support
-from .validation import check_positive
+from .validation import check_positive, coerce_fields
 
 
 @dataclass(frozen=True)
@@ -51,8 +51,6 @@ class TunnelParams:
         bad = sorted(set(data) - allowed)
         if bad:
             raise ValueError(f"{source}: unknown key(s) {bad}; allowed: {sorted(allowed)}")
-        from .params import coerce_fields
-
         section = TunnelSection(**coerce_fields(
             TunnelSection, {k: v for k, v in data.items() if k in sec_names}, source))
         kwargs: dict[str, Any] = {"section": section}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 from typing import Any
 
 
@@ -96,6 +97,14 @@ def coerce_field(name: str, value: Any, annotation: str) -> Any:
         return int(value)
     return float(value)
 
+
+
+def coerce_fields(cls: type, values: dict[str, Any], source: str) -> dict[str, Any]:
+    """``values`` (field name -> value read from a parameter file) checked field by field against
+    the annotations of the dataclass ``cls`` (:func:`coerce_field`); ``source`` prefixes the names."""
+    types = {f.name: f.type if isinstance(f.type, str) else getattr(f.type, "__name__", "")
+             for f in fields(cls)}
+    return {k: coerce_field(f"{source}.{k}", v, types[k]) for k, v in values.items()}
 
 def _kind(base: str, optional: bool = False) -> str:
     k = {"float": "a number", "int": "an integer"}.get(base, base)

@@ -6,7 +6,6 @@ import gymnasium as gym
 import pytest
 
 import tunnelgym  # noqa: F401  (registers the ids)
-from agents import section_policy
 from agents.architectures import ARCHITECTURES, POLICY_NAMES, architecture_of, policy_class
 from agents.training import _ARCHITECTURES
 
@@ -20,11 +19,10 @@ def test_every_architecture_builds_and_is_recognised(algo, architecture):
     the maskable classes come with maskable-ppo only."""
     env = gym.make(SMALL)
     cls = policy_class(algo, architecture)
-    kwargs = {"teacher": "practice-rules"} if architecture == "residual" else {}
+    kwargs = {"teacher": {"heuristic": "practice-rules"}} if architecture == "residual" else {}
     pol = cls(env.observation_space, env.action_space, lambda _: 1e-3, **kwargs)
     assert architecture_of(pol) == architecture
     assert ("Maskable" in cls.__name__) == (algo == "maskable-ppo")
-    assert section_policy.policy_class(algo, architecture) is cls       # the old import path
     env.close()
 
 

@@ -145,7 +145,8 @@ def test_fitted_file_reloads_and_reproduces_the_fit(tmp_path, capsys):
 
 
 def test_published_preset_reproduces_its_recorded_fit():
-    from solver.presets import load_preset, preset_path
+    from solver.params import load_preset
+    from solver.presets import preset_path
     from tunnelgym.scenario import load_scenario
 
     path = preset_path("published_calibrated")
@@ -244,7 +245,7 @@ def test_published_fit_from_the_defaults_with_full_confirmation(tmp_path):
     r = calibrate(target, [KZ, CZ], {KZ: (1e5, 1e6), CZ: (5e3, 1.5e5)}, workers=2)
     assert r.after.rms_log < 0.5 * r.before.rms_log
     assert r.confirmed.rms_log == pytest.approx(r.after.rms_log, abs=0.01)
-    from solver.presets import load_preset
+    from solver.params import load_preset
 
     pre = load_preset("published_calibrated")
     for e in r.estimates:
@@ -252,8 +253,8 @@ def test_published_fit_from_the_defaults_with_full_confirmation(tmp_path):
 
 
 def test_scenario_model_can_start_from_a_parameter_preset():
-    from solver.presets import load_preset
-    from tunnelgym.cli_calibrate import load_params_or_preset
+    from solver.params import load_preset
+    from tunnelgym.cli.calibration import load_params_or_preset
     from tunnelgym.scenario import ScenarioError, load_scenario
 
     sc = load_scenario({"model": {"preset": "published_calibrated",

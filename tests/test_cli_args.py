@@ -39,7 +39,7 @@ def _options(command: str) -> dict:
 
 
 def test_every_parallel_command_has_the_same_executor_options():
-    from tunnelgym.cli_types import pos_int
+    from tunnelgym.cli.options import pos_int
 
     for command in EXECUTOR_COMMANDS:
         opts = _options(command)

@@ -4,16 +4,15 @@ parsers' own help, and every option states its default."""
 import argparse
 from pathlib import Path
 
-from tunnelgym import cli_help
-from tunnelgym.cli import COMMANDS, build_parser
+from tunnelgym.cli import COMMANDS, build_parser, reference
 
 ROOT = Path(__file__).resolve().parents[1]
-PAGE = ROOT / cli_help.PAGE
+PAGE = ROOT / reference.PAGE
 
 
 def test_page_is_the_current_help():
-    assert cli_help.main(["--check", str(PAGE)]) == 0
-    page = cli_help.markdown()
+    assert reference.main(["--check", str(PAGE)]) == 0
+    page = reference.markdown()
     for name in COMMANDS:
         assert f"## `tunnelgym {name}`" in page
     assert "usage: tunnelgym simulate" in page and "running speed (km/h" in page
@@ -26,15 +25,15 @@ def test_check_fails_on_a_stale_page_and_write_repairs_it(tmp_path, capsys):
     text = PAGE.read_text(encoding="utf-8")
     stale = tmp_path / "cli.md"
     stale.write_text(text.replace("running speed (km/h", "running speed (mph", 1), encoding="utf-8")
-    assert cli_help.main(["--check", str(stale)]) == 1
+    assert reference.main(["--check", str(stale)]) == 1
     assert "out of date" in capsys.readouterr().err
-    assert cli_help.main(["--write", str(stale)]) == 0
+    assert reference.main(["--write", str(stale)]) == 0
     assert stale.read_text(encoding="utf-8") == text
-    assert cli_help.main(["--check", str(tmp_path / "missing.md")]) == 1
+    assert reference.main(["--check", str(tmp_path / "missing.md")]) == 1
 
 
 def test_every_command_has_help():
-    texts = dict(cli_help.help_texts())
+    texts = dict(reference.help_texts())
     assert list(texts) == ["tunnelgym"] + [f"tunnelgym {name}" for name in COMMANDS]
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))

@@ -132,7 +132,7 @@ def test_evaluation_api_on_dask_equals_the_local_pool(cluster, local_pool):
 
 def test_evaluate_cli_dask_address_equals_the_local_pool(cluster, local_pool):
     from agents.evaluation import summarize
-    from tunnelgym.cli import _json_safe
+    from tunnelgym.json_output import json_safe as _json_safe
 
     with _runs_on(cluster, "evaluate_chunk"):
         out = json.loads(_main(EVALUATE + ["--dask", cluster.scheduler_address]))

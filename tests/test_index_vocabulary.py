@@ -58,10 +58,10 @@ def test_positional_construction_still_works():
 
 def test_consumers_share_the_tuple():
     from solver.sweeps import surfaces, thresholds
-    from tunnelgym import cli
+    from tunnelgym.cli import solver_commands
 
     assert thresholds.FAST_INDICES == ix.FAST_INDEX_NAMES
-    assert tuple(k for k, *_ in cli._TABLE_ROWS) == ix.INDEX_NAMES
+    assert tuple(k for k, *_ in solver_commands._TABLE_ROWS) == ix.INDEX_NAMES
     assert set(surfaces.SURFACE_INDICES) <= set(ix.INDEX_NAMES)
 
 

@@ -1,7 +1,8 @@
-"""Imports point one way: agents -> tunnelgym -> solver; the command line (tunnelgym.__main__,
-tunnelgym.cli, tunnelgym.cli_*) is the one place allowed to import all three; solver never imports
+"""Imports point one way: agents -> tunnelgym -> solver; the command line (tunnelgym.__main__ and
+the package tunnelgym.cli) is the one place allowed to import all three; solver never imports
 gymnasium or torch; inside solver, the sweeps (solver.sweeps) and the inverse problem (calibration,
-sensitivity, targets) sit on top of the physics, which never imports them.
+sensitivity, targets) sit on top of the physics, which never imports them; and no module of solver,
+tunnelgym and agents imports itself through others (no import cycle).
 
 The rules are the import contracts of ``[tool.importlinter]`` in pyproject.toml, checked by
 ``lint-imports`` (import-linter: every import statement counts, function-level ones too). Beside
@@ -10,6 +11,10 @@ the modules it is given, and a new module would be left out); each contract brea
 it forbids (the real contracts on a copy of the packages in a tmp dir); and, at run time, importing
 the solver loads no gymnasium or torch, not even through a third-party package or importlib (which
 import-linter does not read).
+
+Cycles: import-linter has no cycle contract in every 2.x version, so :func:`import_cycles` reads
+the import graph of grimp (import-linter's own graph builder), which holds every import statement
+too (function-level, ``if TYPE_CHECKING:``): a lazy import cannot hide a cycle from it.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import grimp
 import pytest
 
 try:
@@ -60,14 +66,20 @@ def _modules(root: Path, package: str) -> set[str]:
     return out
 
 
+#: the command line: the package tunnelgym.cli (every module in it) and ``python -m tunnelgym``
+CLI_PACKAGE = "tunnelgym.cli"
+#: the layers contract's ignore rules, exactly: the command line's imports of agents
+CLI_IGNORE_RULES = {"tunnelgym.__main__ -> agents.**", "tunnelgym.cli -> agents.**", "tunnelgym.cli.** -> agents.**"}
+
+
 def _is_cli(module: str) -> bool:
-    tail = module.rpartition(".")[2]
-    return module.startswith("tunnelgym.") and (tail in ("__main__", "cli") or tail.startswith("cli_"))
+    return module in ("tunnelgym.__main__", CLI_PACKAGE) or module.startswith(CLI_PACKAGE + ".")
 
 
 def unplaced_modules(root: Path = ROOT) -> list[str]:
     """What the contracts' module lists get wrong: a module of solver or tunnelgym that no list
-    places, a listed module that does not exist, a command-line module without its ignore rule."""
+    places, a listed module that does not exist, a command-line module listed as not one, an ignore
+    rule of the layers contract other than the command line's (:data:`CLI_IGNORE_RULES`)."""
     c = _contracts(root)
     problems = []
     solver, tunnelgym = _modules(root, "solver"), _modules(root, "tunnelgym")
@@ -85,11 +97,11 @@ def unplaced_modules(root: Path = ROOT) -> list[str]:
     problems += [f"{m}: listed in tunnelgym-without-agents, but " + (
         "it does not exist" if m not in tunnelgym else "it is a command-line module")
         for m in sorted(rest - (tunnelgym - cli))]
-    ignored = {rule.split("->")[0].strip() for rule in c["layers"]["ignore_imports"]}
-    problems += [f"{m}: command-line module without its `{m} -> agents.**` rule in the layers contract"
-                 for m in sorted(cli - ignored)]
-    problems += [f"{m}: an ignore rule of the layers contract for no command-line module"
-                 for m in sorted(ignored - cli)]
+    rules = set(c["layers"]["ignore_imports"])
+    problems += [f"`{r}`: missing from the ignore rules of the layers contract"
+                 for r in sorted(CLI_IGNORE_RULES - rules)]
+    problems += [f"`{r}`: an ignore rule of the layers contract beyond the command line's"
+                 for r in sorted(rules - CLI_IGNORE_RULES)]
     return problems
 
 
@@ -155,7 +167,7 @@ VIOLATIONS = [
     ("tunnelgym/env.py", "from agents import heuristics", "tunnelgym.env -> agents.heuristics",
      {"tunnelgym-without-agents", "layers"}),
     # agents reached through the command line (whose own imports of agents are allowed)
-    ("tunnelgym/works.py", "from . import cli_bench", "tunnelgym.works -> tunnelgym.cli_bench",
+    ("tunnelgym/works.py", "from .cli import evaluation", "tunnelgym.works -> tunnelgym.cli.evaluation",
      {"tunnelgym-without-agents"}),
     ("tunnelgym/scenario.py", "import stable_baselines3", "tunnelgym.scenario -> stable_baselines3",
      {"tunnelgym-without-agents"}),
@@ -198,14 +210,22 @@ def test_a_module_the_lists_leave_out_is_reported(tmp_path):
     assert unplaced_modules(tmp_path) == []
     (tmp_path / "solver" / "new_physics.py").write_text("")
     (tmp_path / "tunnelgym" / "new_env.py").write_text("")
-    (tmp_path / "tunnelgym" / "cli_new.py").write_text("")
+    (tmp_path / "tunnelgym" / "cli_new.py").write_text("")          # beside the package: not the CLI
+    (tmp_path / "tunnelgym" / "cli" / "new_commands.py").write_text("")  # inside it: placed by the package
     (tmp_path / "tunnelgym" / "costs.py").unlink()
     assert unplaced_modules(tmp_path) == [
         "solver.new_physics: neither physics (physics-below-sweeps source_modules) nor sweeps/inverse problem",
+        "tunnelgym.cli_new: neither command line nor listed in tunnelgym-without-agents source_modules",
         "tunnelgym.new_env: neither command line nor listed in tunnelgym-without-agents source_modules",
         "tunnelgym.costs: listed in tunnelgym-without-agents, but it does not exist",
-        "tunnelgym.cli_new: command-line module without its `tunnelgym.cli_new -> agents.**` rule in the "
-        "layers contract",
+    ]
+    pyproject = tmp_path / "pyproject.toml"
+    text = pyproject.read_text(encoding="utf-8")
+    pyproject.write_text(text.replace('"tunnelgym.cli.** -> agents.**",', '"tunnelgym.works -> agents.**",'),
+                         encoding="utf-8")
+    assert unplaced_modules(tmp_path)[-2:] == [
+        "`tunnelgym.cli.** -> agents.**`: missing from the ignore rules of the layers contract",
+        "`tunnelgym.works -> agents.**`: an ignore rule of the layers contract beyond the command line's",
     ]
 
 
@@ -229,3 +249,49 @@ def test_physics_imports_no_sweeps():
             "print(bad); sys.exit(1 if bad else 0)")
     out = _run(code)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+# ----------------------------------------------------------------------------- import cycles
+def import_cycles(graph: grimp.ImportGraph) -> list[list[str]]:
+    """Every import cycle of ``graph`` as the modules on it, shortest for each import that closes
+    one, each once (rotated to start at its smallest module), sorted: ``[["pkg.a", "pkg.b"]]`` for
+    ``pkg.a -> pkg.b -> pkg.a``. An import ``a -> b`` closes a cycle when ``b`` imports ``a``, directly
+    or through others; a module's import of its own package counts like any other."""
+    found = set()
+    for importer in graph.modules:
+        for imported in graph.find_modules_directly_imported_by(importer):
+            if imported == importer or not graph.chain_exists(imported, importer):
+                continue
+            cycle = [importer, *graph.find_shortest_chain(imported, importer)[:-1]]
+            k = cycle.index(min(cycle))
+            found.add(tuple(cycle[k:] + cycle[:k]))
+    return [list(c) for c in sorted(found)]
+
+
+def _cycles_text(cycles: list[list[str]]) -> str:
+    return "\n".join(" -> ".join([*c, c[0]]) for c in cycles)
+
+
+def test_no_import_cycles():
+    """No module of solver, tunnelgym or agents imports itself through others, whatever the position
+    of the imports (module level, in a function, under ``if TYPE_CHECKING:``)."""
+    cycles = import_cycles(grimp.build_graph(*PACKAGES, cache_dir=None))
+    assert cycles == [], "import cycles (break each by moving the shared piece down, not by a lazy " \
+                         "import):\n" + _cycles_text(cycles)
+
+
+def test_a_cycle_is_found_even_through_a_lazy_import(tmp_path, monkeypatch):
+    """A tiny package with the cycle a -> b -> a (a's import of b inside a function) and c -> b,
+    which closes none; the check finds the one cycle and names its modules."""
+    pkg = tmp_path / "cyclepkg_layering"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from . import b\n\n    return b\n")
+    (pkg / "b.py").write_text("from . import a\n")
+    (pkg / "c.py").write_text("from .b import a\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    cycles = import_cycles(grimp.build_graph(pkg.name, cache_dir=None))
+    assert cycles == [["cyclepkg_layering.a", "cyclepkg_layering.b"]]
+    assert _cycles_text(cycles) == "cyclepkg_layering.a -> cyclepkg_layering.b -> cyclepkg_layering.a"
+    (pkg / "a.py").write_text("")  # the cycle broken: none left
+    assert import_cycles(grimp.build_graph(pkg.name, cache_dir=None)) == []

@@ -253,7 +253,7 @@ def test_seed_sets():
 
 
 def test_cli_defaults_are_the_modules():
-    from tunnelgym import cli_optimise
+    from tunnelgym.cli import optimise as cli_optimise
 
     assert (cli_optimise.VALIDATION_SEED, cli_optimise.VALIDATION_EPISODES) == (DEFAULT_VALIDATION_SEED,
                                                                                  DEFAULT_VALIDATION_EPISODES)

@@ -1,6 +1,6 @@
 """Parameter presets (solver.presets) wherever parameters are read: every ``--params`` of the CLI
 and :func:`solver.params.load_params` take a shipped preset's name or a file, through one
-resolver (:func:`tunnelgym.cli_types.load_params_arg`).
+resolver (:func:`tunnelgym.cli.options.load_params_arg`).
 
 For each command, ``--params published_calibrated`` gives the same result as ``--params
 <the preset's file>``, and not the defaults' result (so the preset was applied); an unknown name
@@ -16,8 +16,8 @@ import json
 import pytest
 import yaml
 
-from solver.params import ModelParams, load_params, params_to_dict
-from solver.presets import PRESET_DESCRIPTIONS, PRESETS, list_presets, load_preset, preset_path
+from solver.params import ModelParams, load_params, load_preset, params_to_dict
+from solver.presets import PRESET_DESCRIPTIONS, PRESETS, list_presets, preset_path
 from tunnelgym.cli import main
 
 NAME = "published_calibrated"

@@ -15,12 +15,11 @@ pytest.importorskip("safetensors")
 import torch  # noqa: E402
 
 from agents.policy_io import PolicyFileError, load_policy  # noqa: E402
-from agents.policy_spec import policy_spec  # noqa: E402
+from agents.policy_spec import policy_spec, teacher_spec  # noqa: E402
 from agents.residual_policy import (  # noqa: E402
     DEFAULT_PRIOR_LOGIT,
     MaskableResidualActorCriticPolicy,
     ResidualActorCriticPolicy,
-    teacher_spec,
 )
 from agents.training import load_hyperparameters, make_training_env, train  # noqa: E402
 
@@ -64,7 +63,8 @@ def _episode(env, actor, seed, maskable):
 def test_untrained_policy_acts_as_its_teacher(cls, maskable, tuned_teacher):
     TEACHER = tuned_teacher
     env = gym.make(SMALL, **KW)
-    pol = cls(env.observation_space, env.action_space, lambda _: 1e-3, net_arch=[32], teacher=TEACHER)
+    pol = cls(env.observation_space, env.action_space, lambda _: 1e-3, net_arch=[32],
+              teacher=teacher_spec(TEACHER))
     teacher = policy_spec(TEACHER).build(env)
     assert pol.teacher.params == teacher.params
     assert float(pol.prior_logit.detach()) == DEFAULT_PRIOR_LOGIT
@@ -84,7 +84,7 @@ def test_untrained_policy_acts_as_its_teacher(cls, maskable, tuned_teacher):
 def test_logits_are_the_network_plus_the_prior():
     env = gym.make(SMALL, **KW)
     pol = ResidualActorCriticPolicy(env.observation_space, env.action_space, lambda _: 1e-3, net_arch=[8],
-                                    teacher="practice-rules", prior_logit=2.5)
+                                    teacher=teacher_spec("practice-rules"), prior_logit=2.5)
     obs = np.stack([env.reset(seed=s)[0] for s in range(4)])
     x = torch.as_tensor(obs)
     with torch.no_grad():
@@ -107,9 +107,14 @@ def test_bad_teachers_and_prior_are_refused(tmp_path):
     with pytest.raises(ValueError, match="needs policy_kwargs.teacher"):
         ResidualActorCriticPolicy(*args)
     with pytest.raises(ValueError, match="prior_logit=-1"):
-        ResidualActorCriticPolicy(*args, teacher="practice-rules", prior_logit=-1.0)
+        ResidualActorCriticPolicy(*args, teacher=teacher_spec("practice-rules"), prior_logit=-1.0)
     with pytest.raises(ValueError, match="is neither a heuristic"):
         teacher_spec("no-such-policy")
+    # the class takes the teacher as data: a name is resolved first (agents.policy_spec.teacher_spec)
+    with pytest.raises(TypeError, match="agents.policy_spec.teacher_spec"):
+        ResidualActorCriticPolicy(*args, teacher="practice-rules")
+    with pytest.raises(ValueError, match="teacher heuristic 'oracle' is unknown"):
+        ResidualActorCriticPolicy(*args, teacher={"heuristic": "oracle", "params": {}})
     hp = {"policy": "ResidualPolicy", "n_steps": 12, "batch_size": 12, "n_epochs": 1,
           "policy_kwargs": {"net_arch": [8], "teacher": "practice-rules"}, "normalize": True}
     with pytest.raises(ValueError, match="norm_obs must be false"):
@@ -160,6 +165,7 @@ def test_shipped_residual_hyperparameters_build_a_policy_for_every_id():
         env = gym.make(env_id, horizon_months=2, max_episode_steps=2)
         pk = dict(hp["policy_kwargs"])
         pk.pop("activation_fn")
+        pk["teacher"] = teacher_spec(pk["teacher"])  # the file names it; training resolves it so
         pol = MaskableResidualActorCriticPolicy(env.observation_space, env.action_space, lambda _: 1e-4, **pk)
         assert pol.teacher.n_sections == env.unwrapped.n_sections
 

@@ -19,7 +19,7 @@ def test_presets_load(name):
 
 
 def test_published_uses_the_calibrated_preset():
-    from solver.presets import load_preset
+    from solver.params import load_preset
 
     published = load_scenario("published").model_params()
     assert published == load_preset("published_calibrated")

@@ -13,11 +13,11 @@ pytest.importorskip("safetensors")
 
 import torch  # noqa: E402
 
+from agents.architectures import policy_class  # noqa: E402
 from agents.policy_io import PolicyFileError, load_policy, save_policy  # noqa: E402
 from agents.section_policy import (  # noqa: E402
     MaskableSectionActorCriticPolicy,
     SectionActorCriticPolicy,
-    policy_class,
     section_layout,
 )
 from agents.training import make_training_env, train  # noqa: E402

@@ -312,7 +312,7 @@ def test_threshold_figure(table, tmp_path):
 
 # ----------------------------------------------------------------------------- CLI
 def _sweep_parser():
-    from tunnelgym.cli_sweeps import add_surface_parser, add_thresholds_parser
+    from tunnelgym.cli.solver_commands import add_surface_parser, add_thresholds_parser
 
     p = argparse.ArgumentParser(prog="tunnelgym")
     sub = p.add_subparsers(dest="command", required=True)

@@ -29,6 +29,8 @@ if TYPE_CHECKING:
 
 WORKS_NONE, WORKS_SHIM, WORKS_GROUT = 0, 1, 2
 WORKS_NAMES = ("none", "shim", "grout")
+#: the parts of the reward, ``info["reward_parts"]`` (they sum to the reward)
+REWARD_PARTS = ("works", "delay", "comfort", "safety")
 EVALUATORS = ("fast", "full")
 OBSERVATIONS = ("flat", "dict")
 
@@ -377,7 +379,7 @@ class TunnelMaintenanceEnv(gym.Env):
         self._mask = self._compute_mask()
         self._last_overridden: list[dict] = []
         self._executed = np.zeros(2 * n, np.int64)
-        zero = dict.fromkeys(("works", "delay", "comfort", "safety"), 0.0)
+        zero = dict.fromkeys(REWARD_PARTS, 0.0)
         info = self._info(zero, dict(zero), [], [], [], 0.0, self.levels_kmh[self.speed_level],
                           self._executed.copy(), (0.0, 0.0, 0.0))
         return self._observation(), info

@@ -12,7 +12,10 @@ A preset name is accepted wherever a parameter file is: :func:`solver.params.loa
 (``load_params("published_calibrated")``) and every ``--params`` option of the CLI (a file of
 that name, if one exists, wins). ``tunnelgym params --list-presets`` lists them.
 
->>> from solver.presets import load_preset
+This module knows the files only (their names, paths and contents as mappings) and imports no
+other solver module; the preset as validated parameters is :func:`solver.params.load_preset`.
+
+>>> from solver.params import load_preset
 >>> load_preset("published_calibrated").vehicle.secondary_kz_N_m  # doctest: +SKIP
 """
 
@@ -21,15 +24,11 @@ from __future__ import annotations
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import yaml
 
-if TYPE_CHECKING:
-    from ..params import ModelParams
-
-__all__ = ["PRESETS", "PRESET_DESCRIPTIONS", "preset_path", "preset_dict", "load_preset",
-           "list_presets"]
+__all__ = ["PRESETS", "PRESET_DESCRIPTIONS", "preset_path", "preset_dict", "list_presets"]
 
 #: name -> file name of every shipped parameter preset
 PRESETS = {"published_calibrated": "published_calibrated.yaml"}
@@ -67,13 +66,6 @@ def preset_dict(name: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ValueError(f"parameter preset {name!r}: top level must be a mapping")
     return data
-
-
-def load_preset(name: str) -> ModelParams:
-    """The preset as :class:`~solver.params.ModelParams` (validated)."""
-    from ..params import params_from_dict
-
-    return params_from_dict(preset_dict(name), source=f"parameter preset {name!r}")
 
 
 def list_presets() -> list[tuple[str, str, Path]]:

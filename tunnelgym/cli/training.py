@@ -11,8 +11,9 @@ import json
 import sys
 from pathlib import Path
 
-from .cli_types import add_executor_args, check_executor_args, nonneg_int, pos_int
-from .json_output import json_safe
+from ..json_output import json_safe
+from ._common import EXIT_DIVERGED
+from .options import add_executor_args, check_executor_args, nonneg_int, pos_int
 
 TRAIN_HELP = "train a PPO or MaskablePPO maintenance policy (checkpoints, --resume, tensorboard)"
 TRAIN_DESCRIPTION = (
@@ -157,7 +158,7 @@ def run_train(args: argparse.Namespace) -> int:
             return run_train_seeds(args, kw)
         except TrainingDivergedError as exc:
             print(f"tunnelgym: error: {exc}", file=sys.stderr)
-            return 3
+            return EXIT_DIVERGED
     try:
         r = train(_algo_of(args), args.env, args.timesteps, args.seed, args.out, resume=args.resume,
                   progress=not args.no_progress, **_train_kwargs(args, kw))
@@ -167,7 +168,7 @@ def run_train(args: argparse.Namespace) -> int:
         raise
     except TrainingDivergedError as exc:
         print(f"tunnelgym: error: {exc}", file=sys.stderr)
-        return 3  # the CLI's exit code of a numerical blow-up (tunnelgym.cli.EXIT_DIVERGED)
+        return EXIT_DIVERGED  # the CLI's exit code of a numerical blow-up
     last = r.learning_curve[-1] if r.learning_curve else {}
     out = {"run_dir": str(r.run_dir), "policy": str(r.policy_path),
            "best": str(r.best_path) if r.best_path else None, "timesteps": r.timesteps,

@@ -11,7 +11,8 @@ import json
 import sys
 import warnings
 
-from .cli_types import nonneg_int
+from ..json_output import json_safe
+from .options import nonneg_int
 
 WHATIF_HELP = "run a what-if maintenance plan month by month (CSV, figures, summary)"
 WHATIF_DESCRIPTION = (
@@ -80,9 +81,7 @@ def run_whatif(args: argparse.Namespace) -> int:
               f"{s['terminated_month']}: {len(s['not_applied'])} later plan entries were not applied",
               file=sys.stderr)
     if args.json:
-        from .cli import _json_safe
-
-        print(json.dumps(_json_safe(s), allow_nan=False))
+        print(json.dumps(json_safe(s), allow_nan=False))
         return 0
     sys.stdout.write(_table(s, args.out))
     return 0

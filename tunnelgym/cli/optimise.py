@@ -7,7 +7,7 @@ import argparse
 import sys
 from typing import Any
 
-from .cli_types import add_executor_args, check_executor_args, nonneg_int, pos_int, show_progress
+from .options import add_executor_args, check_executor_args, nonneg_int, pos_int, show_progress
 
 OPTIMISE_HELP = "tune a heuristic's parameters (optuna TPE or CMA-ES, same seeds every trial), check them on new seeds"
 OPTIMISE_DESCRIPTION = (

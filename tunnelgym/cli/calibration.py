@@ -1,6 +1,6 @@
 """Calibration commands of the CLI: ``tunnelgym calibrate`` and ``tunnelgym sensitivity``.
 
-Registration (in :mod:`tunnelgym.cli`): :func:`add_calibrate_arguments` / :func:`run_calibrate`
+Registration (in :data:`tunnelgym.cli.COMMANDS`): :func:`add_calibrate_arguments` / :func:`run_calibrate`
 and :func:`add_sensitivity_arguments` / :func:`run_sensitivity` in the command table. Errors
 in the input raise ``ValueError`` (exit code 2), every one of them before any simulation.
 Importing this module is cheap (the solver and SALib are imported when a command runs).
@@ -25,7 +25,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .cli_types import (
+from .options import (
     add_executor_args,
     add_params_argument,
     check_executor_args,
@@ -33,6 +33,7 @@ from .cli_types import (
     nonneg_int,
     pos_int,
 )
+from .solver_commands import parse_list
 
 __all__ = ["CALIBRATE_HELP", "CALIBRATE_DESCRIPTION", "add_calibrate_arguments", "run_calibrate",
            "SENSITIVITY_HELP", "SENSITIVITY_DESCRIPTION", "add_sensitivity_arguments",
@@ -63,7 +64,7 @@ def _warn(msg: str) -> None:
     print(f"tunnelgym: warning: {msg}", file=sys.stderr)
 
 
-#: the shared ``--params`` resolver (:func:`tunnelgym.cli_types.load_params_arg`), by its old name
+#: the shared ``--params`` resolver (:func:`tunnelgym.cli.options.load_params_arg`), by its old name
 load_params_or_preset = load_params_arg
 
 
@@ -174,7 +175,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         raise ValueError("--only-fitted writes the fitted values on top of the defaults: with "
                          "--params the start set's other values would be lost (drop one)")
     if args.plot is not None:
-        from .plotting import check_plot_path
+        from ..plotting import check_plot_path
 
         check_plot_path(args.plot)
     params = load_params_arg(args.params)
@@ -231,7 +232,7 @@ def _figure(w: float, h: float):
 def _save(fig: Any, path: str) -> None:
     from solver.atomic_io import atomic_write_bytes
 
-    from .plotting import check_plot_path
+    from ..plotting import check_plot_path
 
     p, fmt = check_plot_path(path)
     buf = io.BytesIO()
@@ -393,7 +394,6 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     from solver.sensitivity import run_sensitivity as run
     from solver.sweeps.parallel import warm_worker
 
-    from .cli_sweeps import parse_list
 
     _check_executor(args)
     speeds = parse_list("--speeds", args.speeds)
@@ -402,7 +402,7 @@ def run_sensitivity(args: argparse.Namespace) -> int:
     if args.depth is not None and not math.isfinite(args.depth):
         raise ValueError(f"--depth={args.depth} is out of range: must be finite")
     if args.plot is not None:
-        from .plotting import check_plot_path
+        from ..plotting import check_plot_path
 
         check_plot_path(args.plot)
     params = load_params_arg(args.params)

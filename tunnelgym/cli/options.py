@@ -1,8 +1,11 @@
-"""argparse value types shared by the subcommands (errors name the value and the range)."""
+"""argparse value types and options shared by the subcommands (errors name the value and the range):
+counts, seeds and finite numbers, ``--params FILE|PRESET``, the executor options of the commands
+that run many tasks."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import TYPE_CHECKING
 
@@ -26,6 +29,17 @@ def pos_int(text: str) -> int:
     v = nonneg_int(text)
     if v < 1:
         raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be >= 1")
+    return v
+
+
+def finite_float(text: str) -> float:
+    """A finite float (the solver checks the ranges and names the parameter)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is out of range: must be finite")
     return v
 
 
