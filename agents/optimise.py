@@ -78,7 +78,7 @@ from .tuned_heuristic import FORMAT, FORMATS, OptimisationResult
 
 __all__ = ["OptimisationResult", "optimise_heuristic", "evaluate_params", "check_seed_sets", "SAMPLERS",
            "ORDER_CONSTRAINTS", "FORMAT", "FORMATS", "BENCHMARK_SEEDS", "TRAINING_EVAL_SEED",
-           "DEFAULT_VALIDATION_SEED", "DEFAULT_VALIDATION_EPISODES"]
+           "DEFAULT_VALIDATION_SEED", "DEFAULT_VALIDATION_EPISODES", "DEFAULT_TUNING_EPISODES"]
 
 SAMPLERS = ("tpe", "cmaes")
 NEVER_SEARCHED = ("capacity",)
@@ -89,7 +89,14 @@ BENCHMARK_SEEDS = range(1000, 2000)
 #: from it on is kept for them
 TRAINING_EVAL_SEED = 100_000
 DEFAULT_VALIDATION_SEED = 10_000
-DEFAULT_VALIDATION_EPISODES = 200
+#: validation episodes: the costs are heavy-tailed, so 500 episodes of the Small env put the same
+#: tuned parameters at 4.02 (seeds 10000-10499) or 3.54 (10000-10999) M CNY; with 1000, 7 of
+#: the 9 tuned heuristics of results/v1/tuning lay within the CI of their tuning cost and the
+#: other two within 0.15 M CNY of its bound
+DEFAULT_VALIDATION_EPISODES = 1000
+#: episodes per trial: with 50 the Small env's practice-rules search overstated its gain over the
+#: defaults by 1.1 M CNY per episode, with 200 by 0.0 (results/v1/tuning/episodes-per-trial)
+DEFAULT_TUNING_EPISODES = 200
 #: attempts at opening a storage (processes starting together on a new database race to create it)
 STORAGE_ATTEMPTS = 5
 #: keys of a :func:`agents.evaluation.summarize` summary kept in the result

@@ -76,7 +76,8 @@ def test_cli_bench_json(capsys, tmp_path):
 def test_cli_optimise_writes_a_policy_file(capsys, tmp_path):
     out = tmp_path / "tuned.json"
     assert main(["optimise", "--heuristic", "threshold-maintenance", "--trials", "2", "--episodes", "1",
-                 "--horizon-months", "6", "--workers", "1", "--params", "shim_chord_mm", "--out", str(out)]) == 0
+                 "--horizon-months", "6", "--workers", "1", "--params", "shim_chord_mm", "--validation-episodes", "2",
+                 "--out", str(out)]) == 0
     assert "written to" in capsys.readouterr().out
     assert main(["evaluate", "--policy", str(out), "--episodes", "1", "--horizon-months", "6", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["n_episodes"] == 1

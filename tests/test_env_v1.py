@@ -110,18 +110,22 @@ def test_terminating_on_an_incident_charges_the_months_left_as_a_closed_line():
 
 
 def test_ending_early_is_never_cheaper_than_going_on():
-    """For every heuristic on 100 seeds of the small env (5-year episodes): the episode cost with
+    """For every heuristic and every tuned heuristic shipped for the small env, on 100 seeds
+    (5-year episodes): the episode cost with
     ``terminate_on_incident`` is at least the cost of the episode that goes on (they agree up to
     the first incident), and strictly more wherever an incident came before the last month.
     Incidents are rare on the calibrated default line, so the line here has a Q/P limit of
     0.105 (``FRAGILE``): most episodes meet one."""
     from agents.evaluation import evaluate_policy_episodes
     from agents.heuristics import HEURISTICS, make_heuristic
+    from agents.policy_spec import policy_spec, shipped_policies
 
     spaces_of = gym.make(SMALL)
+    tuned = [n for n in shipped_policies() if n.startswith("tuned-") and n.endswith("-small")]
+    assert len(tuned) == 3
     ended = 0
-    for name in HEURISTICS:
-        pol = make_heuristic(name, spaces_of)
+    for name in list(HEURISTICS) + tuned:
+        pol = make_heuristic(name, spaces_of) if name in HEURISTICS else policy_spec(name).build(spaces_of)
         runs = {t: evaluate_policy_episodes(pol, SMALL, 100, seed=2000, env_kwargs={
                     "horizon_months": 60,
                     "scenario": {"safety": {**FRAGILE["safety"], "terminate_on_incident": t}}})
@@ -133,7 +137,7 @@ def test_ending_early_is_never_cheaper_than_going_on():
         assert np.all(off.cost[early] > on.cost[early]), name
         assert np.all(on.safety_incidents[early] > 0)
         ended += int(early.sum())
-    assert ended > 250        # the comparison met many episodes that ended early
+    assert ended > 300        # the comparison met many episodes that ended early
 
 
 # ----------------------------------------------------------------------------- episode end

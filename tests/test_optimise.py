@@ -17,6 +17,7 @@ from agents.evaluation import evaluate_policy_episodes, paired_difference, summa
 from agents.heuristics import HEURISTICS, make_heuristic
 from agents.optimise import (
     BENCHMARK_SEEDS,
+    DEFAULT_TUNING_EPISODES,
     DEFAULT_VALIDATION_EPISODES,
     DEFAULT_VALIDATION_SEED,
     FORMAT,
@@ -255,8 +256,8 @@ def test_seed_sets():
 def test_cli_defaults_are_the_modules():
     from tunnelgym.cli import optimise as cli_optimise
 
-    assert (cli_optimise.VALIDATION_SEED, cli_optimise.VALIDATION_EPISODES) == (DEFAULT_VALIDATION_SEED,
-                                                                                 DEFAULT_VALIDATION_EPISODES)
+    assert (cli_optimise.VALIDATION_SEED, cli_optimise.VALIDATION_EPISODES, cli_optimise.TUNING_EPISODES) == (
+        DEFAULT_VALIDATION_SEED, DEFAULT_VALIDATION_EPISODES, DEFAULT_TUNING_EPISODES)
 
 
 def test_cli_reports_validation_and_refuses_overlapping_sets(tmp_path, capsys):
@@ -272,7 +273,7 @@ def test_cli_reports_validation_and_refuses_overlapping_sets(tmp_path, capsys):
     assert "tuned - defaults (paired)" in text
     assert f"{res.validation['best']['mean_cost']:.4g}" in text
     assert main(["optimise", "--heuristic", "index-guard", "--trials", "1", "--episodes", "5", "--seed", "28",
-                 "--validation-seed", "30", "--out", str(tmp_path / "x.json")]) == 2
+                 "--validation-seed", "30", "--validation-episodes", "3", "--out", str(tmp_path / "x.json")]) == 2
     assert "overlap the tuning seeds 28..32" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
 

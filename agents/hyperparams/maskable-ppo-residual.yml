@@ -2,9 +2,9 @@
 # action), so the untrained deterministic policy is the teacher), keyed by env id like maskable-ppo.yml;
 #   tunnelgym train --algo maskable-ppo --hyperparams agents/hyperparams/maskable-ppo-residual.yml ...
 # Differences from maskable-ppo.yml and why:
-#   policy: ResidualPolicy, policy_kwargs.teacher  the heuristic the learnt policy is measured against
-#                             (practice-rules: no tuned heuristic is shipped for the v1 envs yet; name a
-#                             tuned-heuristic JSON to start from one), prior_logit 3
+#   policy: ResidualPolicy, policy_kwargs.teacher  the heuristic the learnt policy is measured against:
+#                             the shipped tuned heuristic with the lowest validation cost for the id
+#                             (results/v1/tuning, docs/results.md), prior_logit 3
 #                             (the teacher's choice keeps 87-91 % of each component's probability at the start)
 #   normalize.norm_obs false  the teacher reads the env's own observation (features of order one)
 #   learning_rate lin_3e-4, n_epochs 10, clip_range 0.2 (maskable-ppo.yml's), ent_coef 0 (sampling
@@ -34,15 +34,15 @@ default: &default
 
 tunnelgym/TunnelMaintenanceSmall-v1:
   <<: *default
-  policy_kwargs: {net_arch: [128, 128], activation_fn: tanh, teacher: practice-rules, prior_logit: 3.0}
+  policy_kwargs: {net_arch: [128, 128], activation_fn: tanh, teacher: tuned-threshold-maintenance-small, prior_logit: 3.0}
 
 tunnelgym/TunnelMaintenance-v1:
   <<: *default
   n_timesteps: 1000000
-  policy_kwargs: {net_arch: [256, 256], activation_fn: tanh, teacher: practice-rules, prior_logit: 3.0}
+  policy_kwargs: {net_arch: [256, 256], activation_fn: tanh, teacher: tuned-practice-rules-standard, prior_logit: 3.0}
 
 tunnelgym/TunnelMaintenanceLarge-v1:
   <<: *default
   n_timesteps: 2000000
   batch_size: 512
-  policy_kwargs: {net_arch: [512, 256], activation_fn: tanh, teacher: practice-rules, prior_logit: 3.0}
+  policy_kwargs: {net_arch: [512, 256], activation_fn: tanh, teacher: tuned-practice-rules-large, prior_logit: 3.0}

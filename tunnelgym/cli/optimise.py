@@ -21,10 +21,12 @@ OPTIMISE_DESCRIPTION = (
     "study lives in an optuna RDB storage that several processes or machines share (each runs its "
     "--trials). Writes the result as JSON (--out), which `tunnelgym evaluate --policy FILE` and "
     "`tunnelgym bench --policies FILE` accept.")
-#: defaults of --validation-seed / --validation-episodes (agents.optimise.DEFAULT_VALIDATION_SEED
-#: / DEFAULT_VALIDATION_EPISODES; not imported, so that the parser is built without the agents)
+#: defaults of --validation-seed / --validation-episodes / --episodes (agents.optimise's
+#: DEFAULT_VALIDATION_SEED, DEFAULT_VALIDATION_EPISODES, DEFAULT_TUNING_EPISODES, where their
+#: sources are; not imported, so that the parser is built without the agents)
 VALIDATION_SEED = 10_000
-VALIDATION_EPISODES = 200
+VALIDATION_EPISODES = 1000
+TUNING_EPISODES = 200
 
 
 def add_optimise_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +36,8 @@ def add_optimise_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--env", default="tunnelgym/TunnelMaintenanceSmall-v1", metavar="ID",
                    help="environment id (default: %(default)s)")
     p.add_argument("--trials", type=pos_int, default=50, metavar="N", help="trials (default: 50)")
-    p.add_argument("--episodes", type=pos_int, default=50, metavar="N", help="episodes per trial (default: 50)")
+    p.add_argument("--episodes", type=pos_int, default=TUNING_EPISODES, metavar="N",
+                   help="episodes per trial (default: %(default)s)")
     p.add_argument("--seed", type=nonneg_int, default=0, metavar="S",
                    help="first reset seed of the tuning episodes (default: 0)")
     p.add_argument("--params", default=None, metavar="A,B,...",
