@@ -16,6 +16,7 @@ nav:
   - The environment:
       - environment.md
       - Scenario fields: scenario_fields.md
+      - Surveys and works history: survey.md
   - Agents and training: agents.md
   - Calibration:
       - calibration.md
