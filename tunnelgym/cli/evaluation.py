@@ -73,12 +73,12 @@ def _evaluate(name: str, env_id: str, kw: dict[str, Any], episodes: int, seed: i
                              progress=progress)
 
 
-def run_evaluate(args: argparse.Namespace) -> int:
+def _env_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    """The env kwargs of ``--horizon-months`` and ``--scenario``, after checking that ``--env`` is a
+    registered id (ValueError naming the registered tunnelgym ids)."""
     import gymnasium as gym
 
     import tunnelgym  # noqa: F401  (registers the ids)
-    from agents.evaluation import paired_difference, summarize
-    from agents.parallel_evaluation import EvaluationInterrupted, select_seeds
 
     if args.env not in gym.registry:
         ids = sorted(i for i in gym.registry if i.startswith("tunnelgym/"))
@@ -88,6 +88,14 @@ def run_evaluate(args: argparse.Namespace) -> int:
         kw["horizon_months"] = args.horizon_months
     if args.scenario is not None:
         kw["scenario"] = args.scenario
+    return kw
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    from agents.evaluation import paired_difference, summarize
+    from agents.parallel_evaluation import EvaluationInterrupted, select_seeds
+
+    kw = _env_kwargs(args)
     from solver.sweeps.parallel import make_executor
 
     check_executor_args(args)
@@ -192,22 +200,12 @@ def add_bench_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    import gymnasium as gym
-
-    import tunnelgym  # noqa: F401
     from agents.bench import markdown_table, write_bench
     from agents.bench import run_bench as bench
     from agents.parallel_evaluation import EvaluationInterrupted, recording
     from solver.sweeps.parallel import make_executor
 
-    if args.env not in gym.registry:
-        ids = sorted(i for i in gym.registry if i.startswith("tunnelgym/"))
-        raise ValueError(f"--env {args.env!r} is not a registered id: must be one of {ids}")
-    kw: dict[str, Any] = {}
-    if args.horizon_months is not None:
-        kw["horizon_months"] = args.horizon_months
-    if args.scenario is not None:
-        kw["scenario"] = args.scenario
+    kw = _env_kwargs(args)
     policies = None
     if args.policies is not None:
         policies = [p.strip() for p in args.policies.split(",") if p.strip()]
