@@ -68,7 +68,7 @@ bench: $(STAMP)
 # Open site/index.html, or serve it with `$(BIN)/mkdocs serve`.
 docs: $(STAMP)
 	$(BIN)/python -m tunnelgym.scenario_docs --out docs/scenario_fields.md
-	$(BIN)/python docs/gen_cli.py --out docs/cli.md
+	$(BIN)/python -m tunnelgym.cli.reference --write docs/cli.md
 	$(BIN)/mkdocs build --strict --site-dir site
 
 clean:

@@ -20,12 +20,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from solver.atomic_io import atomic_write_text
+from solver.atomic_io import atomic_write_bytes
 
 from .tuning_table import tuning_markdown
 
@@ -140,13 +139,7 @@ def write_all(root: Path = ROOT, docs: Path | None = None, readme: Path | None =
     readme = readme or root / "README.md"
     written = []
     for path, data in _targets(root, docs, readme).items():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.suffix == ".png":
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_bytes(data)
-            shutil.move(tmp, path)
-        else:
-            atomic_write_text(path, data.decode())
+        atomic_write_bytes(path, data)
         written.append(path)
     return written
 

@@ -78,13 +78,8 @@ def test_scenario_fields_check_mode(tmp_path):
     assert main(["--check", str(out)]) == 1
 
 
-def test_cli_page_is_up_to_date(tmp_path):
-    out = tmp_path / "cli.md"
-    r = _run([sys.executable, "docs/gen_cli.py", "--out", str(out)], timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert (DOCS / "cli.md").read_text(encoding="utf-8") == out.read_text(encoding="utf-8"), \
-        "docs/cli.md is out of date: run `python docs/gen_cli.py --out docs/cli.md`"
-    r = _run([sys.executable, "docs/gen_cli.py", "--check", "docs/cli.md"], timeout=120)
+def test_cli_page_is_up_to_date():
+    r = _run([sys.executable, "-m", "tunnelgym.cli.reference", "--check", "docs/cli.md"], timeout=120)
     assert r.returncode == 0, r.stderr
 
 

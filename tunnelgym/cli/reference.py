@@ -4,8 +4,8 @@
 --help`` and every subcommand's ``--help``, formatted at :data:`WIDTH` columns so that the text
 does not depend on the terminal, one section per command. ``--check`` exits 1 when the page
 differs from what would be written (the test suite runs it), so a changed option cannot leave
-the reference behind. ``docs/cli.md`` is the one generated copy of the help texts;
-``docs/gen_cli.py`` (what ``make docs`` runs) writes the same page.
+the reference behind (``make docs`` writes it first). ``docs/cli.md`` is the one generated
+copy of the help texts.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ import sys
 from collections.abc import Sequence
 from contextlib import contextmanager
 from pathlib import Path
+
+from solver.atomic_io import atomic_write_text
 
 from . import COMMANDS, build_parser
 
@@ -84,10 +86,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     page = markdown()
     if args.write:
-        path = Path(args.write)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(page, encoding="utf-8")
-        os.replace(tmp, path)
+        atomic_write_text(args.write, page)
         return 0
     path = Path(args.check)
     if not path.is_file() or path.read_text(encoding="utf-8") != page:
