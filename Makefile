@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 # the published case, a fast threshold table, the benchmark of the heuristics (and of any policy
 # shipped for the id) on the small env, and a what-if plan. Sweep results are cached
 # ($TUNNELGYM_CACHE_DIR or ~/.cache/tunnelgym): a second run is faster.
-# `make demo DEMO_EPISODES=100` benchmarks on more episodes (40: about a minute of the demo).
+# `make demo DEMO_EPISODES=100` benchmarks on more episodes.
 DEMO := outputs/demo
 DEMO_EPISODES ?= 40
 
